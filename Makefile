@@ -1,0 +1,50 @@
+# Two commands do all set-up on a fresh machine: `make demo` and `make test`.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+CACHE ?= $(HOME)/.cache/fact
+DEMO_SCENE := $(CACHE)/scenes/demo
+
+.PHONY: install demo test test-slow lint browser-deps clean-cache
+
+# libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
+system-deps:
+	@if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0; then \
+	  if command -v apt-get >/dev/null; then \
+	    echo "installing libusb-1.0-0 for open3d"; \
+	    apt-get update -qq && apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	  else echo "warning: libusb-1.0 not found; open3d may fail to import"; fi; \
+	fi
+
+$(STAMP): pyproject.toml
+	@$(MAKE) --no-print-directory system-deps
+	@test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	# torch first, pinned: on the project machines this takes the CPU build from local disk,
+	# elsewhere a normal torch wheel; the >= range in pyproject then installs nothing more.
+	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/factviz demo --cache $(CACHE)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
+
+# Debian's chromium and chromium-driver for the browser tests (never a downloaded browser).
+browser-deps:
+	@command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium chromium-driver >/dev/null)
+
+test-slow: $(STAMP) browser-deps
+	$(PY) -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check fact factviz tests
+	$(VENV)/bin/ruff format --check fact factviz tests
+
+clean-cache:
+	rm -rf $(CACHE)/scenes

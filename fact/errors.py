@@ -1,0 +1,17 @@
+"""The project's own exception: errors a user can cause, shown as one line by the CLIs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class FactError(Exception):
+    """A user-caused error (bad file, bad argument); the CLI prints it as one line, exit 2."""
+
+    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None):
+        self.path = Path(path) if path is not None else None
+        self.line = line
+        where = ""
+        if path is not None:
+            where = f"{path}:{line}: " if line is not None else f"{path}: "
+        super().__init__(where + message)

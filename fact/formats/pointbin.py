@@ -1,0 +1,40 @@
+"""KITTI-style binary scans: float32 records (x, y, z, intensity), 16 bytes per point."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fact.errors import FactError
+
+
+def check_points(points: np.ndarray, path: str | Path) -> None:
+    """Refuse empty scans and NaN/inf coordinates."""
+    if len(points) == 0:
+        raise FactError("scan holds no points", path)
+    if not np.all(np.isfinite(points)):
+        bad = int((~np.isfinite(points).all(axis=1)).sum())
+        raise FactError(f"scan holds {bad} points with NaN or inf coordinates", path)
+
+
+def read_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a .bin scan: (N,3) float32 points and (N,) float32 intensity."""
+    path = Path(path)
+    if not path.is_file():
+        raise FactError("scan file not found", path)
+    size = path.stat().st_size
+    if size % 16:
+        raise FactError(f"size {size} bytes is not a multiple of 16 (float32 x, y, z, intensity)", path)
+    data = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    check_points(data[:, :3], path)
+    return np.ascontiguousarray(data[:, :3]), np.ascontiguousarray(data[:, 3])
+
+
+def write_bin(path: str | Path, points: np.ndarray, intensity: np.ndarray | None = None) -> None:
+    """Write a .bin scan; missing intensity is written as zeros."""
+    data = np.zeros((len(points), 4), dtype="<f4")
+    data[:, :3] = points
+    if intensity is not None:
+        data[:, 3] = intensity
+    data.tofile(path)

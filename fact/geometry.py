@@ -1,0 +1,126 @@
+"""SE(3) helpers, the point transformation error epsilon, the five PCR classes and the synthetic perturbation.
+
+Conventions: ``T_a_b`` maps coordinates in frame b to frame a; poses are ``T_world_sensor``;
+an edge's transform ``T_i_j`` maps the source scan j into the target scan i's frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+# Upper bounds of classes I0..I3 in metres; I4 is [0.50, inf).
+CLASS_BOUNDS_M: tuple[float, ...] = (0.03, 0.10, 0.25, 0.50)
+N_CLASSES = len(CLASS_BOUNDS_M) + 1
+
+# The CorAl-style synthetic task: class k is (theta, e_d) = (0.01 k rad, 0.1 k m), k = 0..9.
+SYNTHETIC_LEVELS: tuple[tuple[float, float], ...] = tuple((0.01 * k, 0.1 * k) for k in range(10))
+
+
+def make_T(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarray:
+    """A 4x4 float64 transform from a rotation matrix and a translation."""
+    T = np.eye(4)
+    if R is not None:
+        T[:3, :3] = R
+    if t is not None:
+        T[:3, 3] = t
+    return T
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform, exact in structure (R^T, -R^T t)."""
+    R, t = T[:3, :3], T[:3, 3]
+    return make_T(R.T, -R.T @ t)
+
+
+def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 transform to (N,3) points; keeps the input dtype."""
+    out = points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    return out.astype(points.dtype, copy=False)
+
+
+def relative(T_w_i: np.ndarray, T_w_j: np.ndarray) -> np.ndarray:
+    """T_i_j from two poses in the same world frame."""
+    return invert(T_w_i) @ T_w_j
+
+
+def from_xyz_rpy(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Transform from translation and roll/pitch/yaw (radians, applied as Rz(yaw) Ry(pitch) Rx(roll))."""
+    R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    return make_T(R, [x, y, z])
+
+
+def to_xyz_rpy(T: np.ndarray) -> tuple[float, float, float, float, float, float]:
+    """Inverse of ``from_xyz_rpy``."""
+    yaw, pitch, roll = Rotation.from_matrix(T[:3, :3]).as_euler("ZYX")
+    x, y, z = T[:3, 3]
+    return float(x), float(y), float(z), float(roll), float(pitch), float(yaw)
+
+
+def from_quat(t: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
+    """Transform from a translation and a unit quaternion (x, y, z, w)."""
+    return make_T(Rotation.from_quat(q_xyzw).as_matrix(), t)
+
+
+def to_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Translation and quaternion (x, y, z, w, with w >= 0) of a transform."""
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()
+    if q[3] < 0:
+        q = -q
+    return T[:3, 3].copy(), q
+
+
+def exp_se3(xi: np.ndarray) -> np.ndarray:
+    """Transform from a 6-vector (rotation vector, translation); rotation and translation applied separately."""
+    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
+
+
+def rotation_angle(T: np.ndarray) -> float:
+    """Rotation angle of a transform in radians."""
+    return float(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec()))
+
+
+def epsilon(points: np.ndarray, T_true: np.ndarray, T_est: np.ndarray) -> float:
+    """Point transformation error (paper eq. 3): mean distance between the points mapped by truth and estimate."""
+    if len(points) == 0:
+        raise ValueError("epsilon needs at least one point")
+    D = T_true - T_est
+    p = points.astype(np.float64)
+    diff = p @ D[:3, :3].T + D[:3, 3]
+    return float(np.linalg.norm(diff, axis=1).mean())
+
+
+def pcr_class(eps: float | np.ndarray) -> int | np.ndarray:
+    """Class index k such that epsilon lies in I_k (I0=[0,.03), ..., I4=[.5,inf))."""
+    k = np.searchsorted(np.asarray(CLASS_BOUNDS_M), eps, side="right")
+    return int(k) if np.ndim(k) == 0 else k
+
+
+def class_label(k: int) -> str:
+    """Human label of class k with its bounds, e.g. 'I2 [0.10, 0.25) m'."""
+    lo = 0.0 if k == 0 else CLASS_BOUNDS_M[k - 1]
+    hi = f"{CLASS_BOUNDS_M[k]:.2f})" if k < len(CLASS_BOUNDS_M) else "inf)"
+    return f"I{k} [{lo:.2f}, {hi} m"
+
+
+def synthetic_perturbation(theta: float, e_d: float, rng: np.random.Generator) -> np.ndarray:
+    """CorAl-style perturbation in the source sensor frame: yaw of +-theta, xy offset of length e_d.
+
+    The sign of the angle and the direction of the offset are drawn uniformly (the reference code
+    only drew positive angles and first-quadrant directions). Apply as ``T_est = T_true @ delta``.
+    """
+    sign = rng.choice([-1.0, 1.0])
+    phi = rng.uniform(0.0, 2.0 * np.pi)
+    R = Rotation.from_rotvec([0.0, 0.0, sign * theta]).as_matrix()
+    return make_T(R, [e_d * np.cos(phi), e_d * np.sin(phi), 0.0])
+
+
+def random_perturbation(max_angle: float, max_translation: float, rng: np.random.Generator) -> np.ndarray:
+    """Perturbation with a uniformly random rotation axis and translation direction and continuous magnitudes."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    angle = rng.uniform(0.0, max_angle)
+    dist = rng.uniform(0.0, max_translation)
+    return make_T(Rotation.from_rotvec(axis * angle).as_matrix(), direction * dist)
