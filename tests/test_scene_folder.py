@@ -28,14 +28,14 @@ def test_scene_folder_round_trip_exact(tmp_path):
     back = load_scene(tmp_path / "s")
     assert back.name == "rand" and back.sensor == HDL32E
     assert len(back) == len(scene)
-    for a, b in zip(scene.scans, back.scans):
+    for a, b in zip(scene.scans, back.scans, strict=True):
         assert np.array_equal(a.points, b.points) and a.points.dtype == b.points.dtype == np.float32
         assert np.array_equal(a.intensity, b.intensity)
     assert np.array_equal(back.poses, scene.poses)
     assert np.array_equal(back.gt_poses, scene.gt_poses)
     assert np.array_equal(back.timestamps, scene.timestamps)
     assert [(e.target, e.source, e.kind) for e in back.edges] == [(e.target, e.source, e.kind) for e in scene.edges]
-    for a, b in zip(scene.edges, back.edges):
+    for a, b in zip(scene.edges, back.edges, strict=True):
         assert np.allclose(a.T, b.T, atol=1e-12)
         assert np.array_equal(a.information, b.information)
 

@@ -1,0 +1,136 @@
+"""The `fact` command: import, simulate, register and export scenes (thin: validates, defers heavy imports)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from fact.cliutil import run_app
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="FACT: misalignment classification for lidar maps.")
+import_app = typer.Typer(no_args_is_help=True, help="Import a dataset into a native scene folder.")
+app.add_typer(import_app, name="import")
+
+
+def _odometry(method: str):
+    from fact.odometry import make_odometry
+
+    return make_odometry(method)
+
+
+@import_app.command("kitti")
+def import_kitti_cmd(
+    root: Path = typer.Argument(..., help="KITTI odometry root (holds sequences/ and optionally poses/)"),
+    out: Path = typer.Option(..., "--out", help="scene folder to write"),
+    sequence: str = typer.Option("00", help="sequence number, e.g. 00"),
+    poses: Optional[Path] = typer.Option(None, help="estimated trajectory, KITTI camera convention"),
+    sensor: str = typer.Option("hdl64", help="hdl64 or hdl32"),
+    first: int = typer.Option(0, help="first scan index"),
+    last: Optional[int] = typer.Option(None, help="last scan index (inclusive)"),
+    step: int = typer.Option(1, help="keep every step-th scan"),
+    odometry: str = typer.Option("icp_p2l", help="odometry when --poses is not given: icp_p2l, gicp or kiss"),
+) -> None:
+    """KITTI odometry layout: velodyne bins, calib.txt (Tr), poses/XX.txt ground truth."""
+    from fact.formats.kitti import import_kitti
+    from fact.scene import save_scene
+
+    scene = import_kitti(
+        root, sequence, poses_path=poses, sensor=sensor, first=first, last=last, step=step,
+        odometry=None if poses else _odometry(odometry),
+    )
+    save_scene(scene, out)
+    typer.echo(f"wrote {out}: {len(scene)} scans, {len(scene.edges)} edges")
+
+
+@import_app.command("folder")
+def import_folder_cmd(
+    scans: Path = typer.Argument(..., help="folder of .ply/.pcd/.bin scans (sorted by name)"),
+    poses: Path = typer.Option(..., help="trajectory file, one pose per scan"),
+    out: Path = typer.Option(..., "--out", help="scene folder to write"),
+    pose_format: str = typer.Option("kitti", help="kitti or tum"),
+    sensor: str = typer.Option("hdl32", help="hdl32 or hdl64"),
+) -> None:
+    """A folder of scans plus a KITTI or TUM trajectory."""
+    from fact.formats.folder import import_folder
+    from fact.scene import save_scene
+
+    scene = import_folder(scans, poses, pose_format=pose_format, sensor=sensor)
+    save_scene(scene, out)
+    typer.echo(f"wrote {out}: {len(scene)} scans, {len(scene.edges)} edges")
+
+
+@import_app.command("nuscenes")
+def import_nuscenes_cmd(
+    dataroot: Path = typer.Argument(..., help="nuScenes data root"),
+    scene: str = typer.Option(..., help="scene name, e.g. scene-0061"),
+    out: Path = typer.Option(..., "--out", help="scene folder to write"),
+    version: str = typer.Option("v1.0-mini", help="table version folder"),
+    odometry: str = typer.Option("icp_p2l", help="odometry for the estimate: icp_p2l, gicp, kiss or none (= ground truth)"),
+) -> None:
+    """nuScenes LIDAR_TOP sweeps of one scene; poses from ego_pose x calibrated_sensor are the ground truth."""
+    from fact.formats.nuscenes import import_nuscenes
+    from fact.scene import save_scene
+
+    odo = None if odometry == "none" else _odometry(odometry)
+    result = import_nuscenes(dataroot, version=version, scene_name=scene, odometry=odo, use_gt_as_estimate=odo is None)
+    save_scene(result, out)
+    typer.echo(f"wrote {out}: {len(result)} scans, {len(result.edges)} edges")
+
+
+@app.command()
+def simulate(
+    recipe: Path = typer.Argument(..., help="scene recipe YAML (see scenes/)"),
+    out: Path = typer.Option(..., "--out", help="scene folder to write"),
+    seed: Optional[int] = typer.Option(None, help="override the recipe's seed"),
+) -> None:
+    """Simulate a world, drive a lidar through it and register the scans (ground truth kept)."""
+    from fact.scene import save_scene
+    from fact.sim.recipe import load_recipe
+    from fact.sim.simulate import simulate_scene
+
+    rec = load_recipe(recipe)
+    if seed is not None:
+        rec = rec.model_copy(update={"seed": seed})
+    scene = simulate_scene(rec)
+    save_scene(scene, out)
+    typer.echo(f"wrote {out}: {len(scene)} scans, {len(scene.edges)} edges")
+
+
+@app.command()
+def register(
+    scene_dir: Path = typer.Argument(..., help="scene folder"),
+    method: str = typer.Option("icp_p2l", help="icp_p2l, gicp or kiss"),
+    loops: bool = typer.Option(True, help="also search and register loop closures"),
+) -> None:
+    """Estimate the poses of a scene by odometry (replaces poses and graph)."""
+    from fact.scene import load_scene, save_scene
+    from fact.sim.simulate import register_scene
+
+    scene = load_scene(scene_dir)
+    scans = [scene.scans[i] for i in range(len(scene))]
+    scene.scans = scans
+    register_scene(scene, method=method, loops=loops)
+    save_scene(scene, scene_dir)
+    typer.echo(f"registered {scene_dir}: {len(scene.edges)} edges")
+
+
+@app.command("export")
+def export_cmd(
+    scene_dir: Path = typer.Argument(..., help="scene folder"),
+    out: Path = typer.Option(..., "--out", help="output folder"),
+    voxel: float = typer.Option(0.2, help="voxel size of the merged map in metres"),
+) -> None:
+    """Merged map (PLY, PCD), poses (KITTI, TUM) and graph (g2o) of a scene."""
+    from fact.export import export_scene
+    from fact.scene import load_scene
+
+    written = export_scene(load_scene(scene_dir), out, voxel_m=voxel)
+    typer.echo("wrote " + ", ".join(str(p) for p in written.values()))
+
+
+def main() -> None:
+    """Entry point of the `fact` command."""
+    sys.exit(run_app(app, "fact"))

@@ -1,0 +1,78 @@
+"""Folder import: natural scan order across formats, KITTI and TUM poses, count checks."""
+
+import numpy as np
+import pytest
+
+from fact.errors import FactError
+from fact.formats.folder import frame_indices, import_folder, natural_key
+from fact.formats.kitti_poses import write_kitti_poses
+from fact.formats.pointcloud import write_points
+from fact.formats.tum import write_tum
+from fact.geometry import from_xyz_rpy
+
+NAMES = ["scan1.ply", "scan2.pcd", "scan10.bin", "scan3.PLY"]  # natural order: 1, 2, 3, 10
+
+
+@pytest.fixture
+def folder(tmp_path):
+    rng = np.random.default_rng(0)
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    clouds = {}
+    for name in NAMES:
+        pts = rng.uniform(-20, 20, (100, 3)).astype(np.float32)
+        inten = rng.random(100).astype(np.float32)
+        write_points(scans / name, pts, inten)
+        clouds[name] = (pts, inten)
+    (scans / "notes.txt").write_text("not a scan")
+    poses = np.stack([from_xyz_rpy(i, 0, 0, 0, 0, 0.1 * i) for i in range(4)])
+    return tmp_path, clouds, poses
+
+
+def test_natural_order_and_kitti_poses(folder):
+    root, clouds, poses = folder
+    write_kitti_poses(root / "poses.txt", poses)
+    scene = import_folder(root / "scans", root / "poses.txt", "kitti")
+    order = ["scan1.ply", "scan2.pcd", "scan3.PLY", "scan10.bin"]
+    assert scene.meta["files"] == order and scene.sensor.name == "hdl32" and scene.timestamps is None
+    for scan, name in zip(scene.scans, order, strict=True):
+        assert np.array_equal(scan.points, clouds[name][0]) and np.array_equal(scan.intensity, clouds[name][1])
+    assert np.array_equal(scene.poses, poses) and len(scene.edges) == 3 and scene.gt_poses is None
+
+
+def test_tum_poses_keep_timestamps(folder):
+    root, _, poses = folder
+    stamps = np.array([10.0, 10.1, 10.2, 10.3000001])
+    write_tum(root / "poses.tum", stamps, poses)
+    scene = import_folder(root / "scans", root / "poses.tum", "tum", sensor="hdl64")
+    assert np.array_equal(scene.timestamps, stamps) and scene.sensor.name == "hdl64"
+    np.testing.assert_allclose(scene.poses, poses, atol=1e-14)
+
+
+def test_errors(folder, tmp_path):
+    root, _, poses = folder
+    write_kitti_poses(root / "three.txt", poses[:3])
+    with pytest.raises(FactError, match="3 poses for 4 scans") as err:
+        import_folder(root / "scans", root / "three.txt")
+    assert str(root / "three.txt") in str(err.value)
+    with pytest.raises(FactError, match="unknown pose format"):
+        import_folder(root / "scans", root / "three.txt", "euroc")
+    with pytest.raises(FactError, match="scan folder not found"):
+        import_folder(root / "nope", root / "three.txt")
+    (root / "empty").mkdir()
+    with pytest.raises(FactError, match="no scans"):
+        import_folder(root / "empty", root / "three.txt")
+    write_kitti_poses(root / "poses.txt", poses)
+    (root / "scans" / "scan10.bin").write_bytes(b"\0" * 10)
+    with pytest.raises(FactError, match="multiple of 16") as err:
+        import_folder(root / "scans", root / "poses.txt")
+    assert "scan10.bin" in str(err.value)
+
+
+def test_helpers():
+    assert sorted(["a10", "a2", "B1"], key=natural_key) == ["a2", "a10", "B1"]
+    assert list(frame_indices(10, 2, 8, 3)) == [2, 5, 8] and list(frame_indices(3)) == [0, 1, 2]
+    assert list(frame_indices(10, 7, 20)) == [7, 8, 9] and list(frame_indices(10, 0, 1)) == [0, 1]
+    for args in [(10, 0, None, 0), (10, 5, 4, 1), (10, 5, 5, 1), (10, 9, None, 1), (10, -1, None, 1)]:
+        with pytest.raises(FactError, match="frame selection"):
+            frame_indices(*args)
