@@ -15,12 +15,12 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Iterator, Literal
+from typing import Literal
 
 import numpy as np
 import yaml
@@ -57,6 +57,10 @@ class Edge:
     @property
     def key(self) -> tuple[int, int]:
         return (self.target, self.source)
+
+
+# Odometry for importers: scans and sensor -> (estimated poses, odometry edges with their information).
+Odometry = Callable[[Sequence[Scan], SensorModel], "tuple[np.ndarray, list[Edge]]"]
 
 
 @dataclass

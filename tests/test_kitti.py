@@ -64,7 +64,8 @@ def test_frame_selection_and_odometry(kitti):
 
     def odometry(scans, sensor):
         seen.append((len(scans), sensor.name))
-        return np.stack([np.eye(4)] * len(scans))
+        poses = np.stack([np.eye(4)] * len(scans))
+        return poses, odometry_edges(poses)
 
     back = import_kitti(root, "07", first=1, last=5, step=2, odometry=odometry, sensor="hdl32")
     assert seen == [(3, "hdl32")] and len(back) == 3

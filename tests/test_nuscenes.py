@@ -6,6 +6,7 @@ from nuscenes_fixture import write_nuscenes_tables
 
 from fact.errors import FactError
 from fact.formats.nuscenes import import_nuscenes, pose_from_record
+from fact.scene import odometry_edges
 
 
 @pytest.fixture
@@ -40,7 +41,8 @@ def test_keyframes_only_and_odometry(nusc):
 
     def odometry(scans, sensor):
         calls.append((len(scans), sensor.name))
-        return np.stack([np.eye(4)] * len(scans))
+        poses = np.stack([np.eye(4)] * len(scans))
+        return poses, odometry_edges(poses)
 
     scene = import_nuscenes(root, exp["scene"], sweeps=False, odometry=odometry)
     assert calls == [(2, "hdl32")] and np.array_equal(scene.poses, np.stack([np.eye(4)] * 2))

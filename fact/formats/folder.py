@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Literal
 
@@ -13,10 +13,9 @@ from fact.errors import FactError
 from fact.formats.kitti_poses import read_kitti_poses
 from fact.formats.pointcloud import LazyScans
 from fact.formats.tum import read_tum
-from fact.scene import Scan, Scene, odometry_edges
+from fact.scene import Odometry, Scene, odometry_edges
 from fact.sensors import SensorModel, get_sensor
 
-Odometry = Callable[[Sequence[Scan], SensorModel], np.ndarray]
 SCAN_SUFFIXES = (".ply", ".pcd", ".bin")
 
 
@@ -51,8 +50,10 @@ def scene_from_files(
     if poses is None:
         if odometry is None:
             raise FactError("no estimated poses: give a poses file or run odometry")
-        poses = np.asarray(odometry(scans, sensor), dtype=np.float64)
-    scene = Scene(scans, poses, odometry_edges(poses), sensor, gt_poses, name, timestamps, meta or {})
+        poses, edges = odometry(scans, sensor)
+    else:
+        edges = odometry_edges(poses)
+    scene = Scene(scans, poses, edges, sensor, gt_poses, name, timestamps, meta or {})
     scene.validate()
     return scene
 

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.formats.folder import Odometry, check_count, frame_indices, scene_from_files
+from fact.formats.folder import check_count, frame_indices, scene_from_files
 from fact.formats.g2o import _floats
 from fact.formats.kitti_poses import read_kitti_poses, write_kitti_poses
 from fact.formats.pointbin import write_bin
-from fact.scene import Scene, atomic_dir
+from fact.scene import Odometry, Scene, atomic_dir
 from fact.sensors import get_sensor
 
 TR_LABELS = ("Tr:", "Tr_velo_to_cam:")

@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.formats.folder import Odometry, frame_indices, scene_from_files
+from fact.formats.folder import frame_indices, scene_from_files
 from fact.formats.pointbin import check_points
 from fact.geometry import from_quat
-from fact.scene import Scene
+from fact.scene import Odometry, Scene
 from fact.sensors import HDL32E
 
 TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor")
