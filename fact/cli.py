@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -26,10 +25,10 @@ def import_kitti_cmd(
     root: Path = typer.Argument(..., help="KITTI odometry root (holds sequences/ and optionally poses/)"),
     out: Path = typer.Option(..., "--out", help="scene folder to write"),
     sequence: str = typer.Option("00", help="sequence number, e.g. 00"),
-    poses: Optional[Path] = typer.Option(None, help="estimated trajectory, KITTI camera convention"),
+    poses: Path | None = typer.Option(None, help="estimated trajectory, KITTI camera convention"),
     sensor: str = typer.Option("hdl64", help="hdl64 or hdl32"),
     first: int = typer.Option(0, help="first scan index"),
-    last: Optional[int] = typer.Option(None, help="last scan index (inclusive)"),
+    last: int | None = typer.Option(None, help="last scan index (inclusive)"),
     step: int = typer.Option(1, help="keep every step-th scan"),
     odometry: str = typer.Option("icp_p2l", help="odometry when --poses is not given: icp_p2l, gicp or kiss"),
 ) -> None:
@@ -84,7 +83,7 @@ def import_nuscenes_cmd(
 def simulate(
     recipe: Path = typer.Argument(..., help="scene recipe YAML (see scenes/)"),
     out: Path = typer.Option(..., "--out", help="scene folder to write"),
-    seed: Optional[int] = typer.Option(None, help="override the recipe's seed"),
+    seed: int | None = typer.Option(None, help="override the recipe's seed"),
 ) -> None:
     """Simulate a world, drive a lidar through it and register the scans (ground truth kept)."""
     from fact.scene import save_scene
@@ -106,12 +105,11 @@ def register(
     loops: bool = typer.Option(True, help="also search and register loop closures"),
 ) -> None:
     """Estimate the poses of a scene by odometry (replaces poses and graph)."""
+    from fact.mapping import register_scene
     from fact.scene import load_scene, save_scene
-    from fact.sim.simulate import register_scene
 
     scene = load_scene(scene_dir)
-    scans = [scene.scans[i] for i in range(len(scene))]
-    scene.scans = scans
+    scene.scans = list(scene.scans)  # read all before the folder is replaced
     register_scene(scene, method=method, loops=loops)
     save_scene(scene, scene_dir)
     typer.echo(f"registered {scene_dir}: {len(scene.edges)} edges")

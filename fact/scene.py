@@ -29,7 +29,7 @@ from fact.errors import FactError
 from fact.formats.g2o import G2OGraph, read_g2o, write_g2o
 from fact.formats.kitti_poses import read_kitti_poses, write_kitti_poses
 from fact.formats.pointbin import check_points, read_bin, write_bin
-from fact.geometry import relative
+from fact.geometry import epsilon, relative
 from fact.sensors import SensorModel
 
 FORMAT_VERSION = "fact-scene/1"
@@ -97,6 +97,10 @@ class Scene:
         if self.gt_poses is None:
             raise FactError("scene has no ground-truth poses")
         return relative(self.gt_poses[edge.target], self.gt_poses[edge.source])
+
+    def true_epsilon(self, edge: Edge, T_est: np.ndarray | None = None) -> float:
+        """Point transformation error of an edge's estimate (default its T) over the source scan's points."""
+        return epsilon(self.scans[edge.source].points, self.gt_relative(edge), edge.T if T_est is None else T_est)
 
 
 def odometry_edges(poses: np.ndarray) -> list[Edge]:
