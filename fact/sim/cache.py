@@ -1,0 +1,29 @@
+"""Cached simulated scenes: a recipe is simulated once and kept outside git."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+from fact.scene import save_scene
+
+DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact"))
+
+
+def recipe_digest(recipe_path: Path) -> str:
+    """Short content hash of a recipe file (a changed recipe gives a new cached scene)."""
+    return hashlib.sha256(Path(recipe_path).read_bytes()).hexdigest()[:10]
+
+
+def cached_scene(recipe_path: str | Path, cache: str | Path | None = None) -> Path:
+    """Folder of the simulated scene of a recipe, simulating it first when not cached."""
+    from fact.sim.recipe import load_recipe
+    from fact.sim.simulate import simulate_scene
+
+    recipe_path = Path(recipe_path)
+    rec = load_recipe(recipe_path)
+    root = Path(cache or DEFAULT_CACHE) / "scenes" / f"{rec.name}-{recipe_digest(recipe_path)}"
+    if not (root / "scene.yaml").is_file():
+        save_scene(simulate_scene(rec), root)
+    return root

@@ -1,0 +1,144 @@
+"""Spinning-lidar simulation: ray casting of a world mesh (open3d RaycastingScene) with sensor effects.
+
+A scan is one instantaneous revolution: ego-motion distortion (rolling shutter over the 50-100 ms
+sweep) is ignored, as if the scans were already deskewed. No moving objects, no multiple returns.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+import trimesh
+
+from fact.scene import Scan
+from fact.sensors import SensorModel
+from fact.sim.worlds import World
+
+
+@dataclass(frozen=True)
+class LidarEffects:
+    """Sensor imperfections; ``LidarEffects.ideal()`` turns them all off."""
+
+    range_noise: bool = True  # Gaussian along the ray, sigma = sensor.range_noise_m
+    footprint_rad: float = 1.0e-3  # beam divergence: extra noise 0.5 * div * r * tan(incidence) ...
+    footprint_cap_m: float = 0.03  # ... capped here
+    random_drop: float = 0.07  # drop probability of any return
+    grazing_start_deg: float = 80.0  # grazing drop rises from 0 at this incidence ...
+    grazing_max: float = 0.8  # ... quadratically to this probability at 90 deg
+    weak_returns: bool = True  # detection probability from reflectivity, incidence and range
+    elevation_jitter_rad: float = 3.0e-4  # std of a fixed per-beam calibration offset
+    random_phase: bool = True  # each revolution starts at a random azimuth
+    intensity_noise: float = 0.03
+
+    @classmethod
+    def ideal(cls) -> LidarEffects:
+        """Exact ranges, no drops, nominal beams, fixed azimuths."""
+        return cls(False, 0.0, 0.0, 0.0, 80.0, 0.0, False, 0.0, False, 0.0)
+
+
+class RayScene:
+    """A world mesh in an open3d RaycastingScene, shifted to a local origin so float32 keeps mm precision."""
+
+    def __init__(self, mesh: trimesh.Trimesh, reflectivity: np.ndarray | None = None):
+        self.origin = np.round(np.asarray(mesh.bounds, dtype=np.float64).mean(0))
+        v = (np.asarray(mesh.vertices, dtype=np.float64) - self.origin).astype(np.float32)
+        self._scene = o3d.t.geometry.RaycastingScene()
+        self._scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(np.asarray(mesh.faces, dtype=np.uint32)))
+        n = len(mesh.faces)
+        self.reflectivity = (
+            np.full(n, 0.4, np.float32) if reflectivity is None else np.asarray(reflectivity, np.float32)
+        )
+
+    @classmethod
+    def of(cls, world: World | trimesh.Trimesh | RayScene) -> RayScene:
+        """The scene of a world or mesh (a RayScene passes through, so two sensors can share one)."""
+        if isinstance(world, RayScene):
+            return world
+        if isinstance(world, World):
+            return cls(world.mesh, world.reflectivity)
+        return cls(world)
+
+    def cast(self, origin: np.ndarray, directions: np.ndarray, nthreads: int = 0):
+        """First hits of rays from one world point: distance (inf if none), face index, unit face normal."""
+        rays = np.empty((len(directions), 6), np.float32)
+        rays[:, :3] = np.asarray(origin, dtype=np.float64) - self.origin
+        rays[:, 3:] = directions
+        out = self._scene.cast_rays(o3d.core.Tensor(rays), nthreads=nthreads)
+        return out["t_hit"].numpy(), out["primitive_ids"].numpy(), out["primitive_normals"].numpy()
+
+
+class Lidar:
+    """A spinning lidar of a sensor model in one world: ``Lidar(world, sensor).scan(T_world_sensor, rng)``."""
+
+    def __init__(
+        self,
+        world: World | trimesh.Trimesh | RayScene,
+        sensor: SensorModel,
+        *,
+        effects: LidarEffects = LidarEffects(),
+        seed: int = 0,
+        nthreads: int = 0,
+    ):
+        self.scene, self.sensor, self.effects, self.nthreads = RayScene.of(world), sensor, effects, nthreads
+        rng = np.random.default_rng([seed, zlib.crc32(sensor.name.encode())])
+        self.elevations = sensor.elevations() + rng.normal(0.0, 1.0, sensor.beams) * effects.elevation_jitter_rad
+        self.beam_gain = np.clip(1.0 + rng.normal(0.0, 0.08, sensor.beams) * (effects.intensity_noise > 0), 0.7, 1.3)
+        self._cos_el, self._sin_el = np.cos(self.elevations), np.sin(self.elevations)
+
+    def directions(self, phase: float = 0.0) -> np.ndarray:
+        """(azimuth_steps * beams, 3) unit ray directions in the sensor frame, azimuth-major."""
+        az = phase + 2.0 * np.pi * np.arange(self.sensor.azimuth_steps) / self.sensor.azimuth_steps
+        d = np.empty((len(az), self.sensor.beams, 3))
+        d[..., 0] = np.cos(az)[:, None] * self._cos_el
+        d[..., 1] = np.sin(az)[:, None] * self._cos_el
+        d[..., 2] = self._sin_el
+        return d.reshape(-1, 3)
+
+    def scan(self, T_world_sensor: np.ndarray, rng: np.random.Generator) -> Scan:
+        """One revolution from a pose: points (float32, sensor frame) and intensity in [0,1]."""
+        fx, s = self.effects, self.sensor
+        phase = rng.uniform(0.0, 2.0 * np.pi / s.azimuth_steps) if fx.random_phase else 0.0
+        d = self.directions(phase)
+        R = T_world_sensor[:3, :3]
+        t, prim, normal = self.scene.cast(T_world_sensor[:3, 3], d @ R.T, self.nthreads)
+        hit = np.flatnonzero(np.isfinite(t) & (t <= s.max_range_m + 1.0))
+        d, r, prim = d[hit], t[hit].astype(np.float64), prim[hit]
+        cos_i = np.clip(np.abs(((normal[hit] @ R) * d).sum(1)), 1e-3, 1.0)  # normals into the sensor frame
+        refl = self.scene.reflectivity[prim]
+        n = len(r)
+        if fx.range_noise:
+            sigma = np.hypot(
+                s.range_noise_m,
+                np.minimum(fx.footprint_cap_m, 0.5 * fx.footprint_rad * r * np.sqrt(1.0 / cos_i**2 - 1.0)),
+            )
+            r = r + rng.normal(0.0, 1.0, n) * sigma
+        keep = (r >= s.min_range_m) & (r <= s.max_range_m) & (rng.random(n) >= fx.random_drop)
+        if fx.grazing_max > 0:
+            start = np.deg2rad(fx.grazing_start_deg)
+            ramp = np.clip((np.arccos(cos_i) - start) / (np.pi / 2 - start), 0.0, 1.0)
+            keep &= rng.random(n) >= fx.grazing_max * ramp**2
+        if fx.weak_returns:
+            # Returned power ~ reflectivity * sqrt(cos) / r^2 (rough surfaces), 50 % detected for a
+            # 10 % target at max range, head on; a soft threshold in log power.
+            power = refl * np.sqrt(cos_i) * (s.max_range_m / np.maximum(r, 1e-3)) ** 2 / 0.1
+            keep &= rng.random(n) < 1.0 / (1.0 + power ** (-1.0 / 0.3))
+        beam = hit[keep] % s.beams
+        r, d, cos_i, refl = r[keep], d[keep], cos_i[keep], refl[keep]
+        inten = refl * self.beam_gain[beam] * (0.3 + 0.7 * cos_i) * (1.0 - 0.4 * (r / s.max_range_m) ** 2)
+        inten = inten + rng.normal(0.0, 1.0, len(r)) * fx.intensity_noise
+        points = (d * r[:, None]).astype(np.float32)
+        return Scan(points, np.clip(inten, 0.0, 1.0).astype(np.float32))
+
+
+def simulate_scan(
+    world: World | trimesh.Trimesh | RayScene,
+    sensor: SensorModel,
+    T_world_sensor: np.ndarray,
+    rng: np.random.Generator,
+    **kwargs,
+) -> Scan:
+    """One scan (for many, build a ``Lidar`` once: it holds the ray-casting scene)."""
+    return Lidar(world, sensor, **kwargs).scan(T_world_sensor, rng)

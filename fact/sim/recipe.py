@@ -1,0 +1,170 @@
+"""Scene recipes: the YAML that says which world to build, which sensor drives it how, and how to register.
+
+Example (see scenes/*.yaml)::
+
+    name: tiny
+    seed: 0
+    sensor: hdl32
+    world: {style: urban, seed: 0, length_m: 200}
+    drive: {speed_mps: 8, n_scans: 8, scan_every: 4}
+    registration: {method: gicp, loop_radius_m: 8, loop_min_gap: 30}
+
+The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pydantic
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from fact.errors import FactError
+from fact.sensors import get_sensor
+from fact.sim.drive import drive_poses
+from fact.sim.lidar import Lidar, LidarEffects
+from fact.sim.worlds import World, build_world, style_params
+
+SPEED_JITTER = 0.05
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class WorldSpec(_Strict):
+    """Which world: style, seed, route length and style parameters (see fact.sim.dressing)."""
+
+    style: Literal["urban", "suburban", "highway", "carpark", "corridor", "mixed"]
+    seed: int = 0
+    length_m: float = Field(1000.0, gt=0)
+    params: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _known_params(self) -> WorldSpec:
+        try:
+            style_params(self.style, self.params)
+        except FactError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of build_world (``build_world(**spec)`` works too)."""
+        return {"style": self.style, "seed": self.seed, "length_m": self.length_m, **self.params}
+
+    def keys(self):
+        return self.kwargs().keys()
+
+    def __getitem__(self, key: str) -> Any:
+        return self.kwargs()[key]
+
+
+class DriveSpec(_Strict):
+    """How the sensor drives the world's path; every scan_every-th sensor frame becomes a scan."""
+
+    speed_mps: float = Field(10.0, gt=0, le=40)
+    n_scans: int = Field(ge=2)
+    scan_every: int = Field(1, ge=1)
+    start_m: float = Field(0.0, ge=0)
+    sensor_height_m: float = Field(1.8, gt=0, le=5)
+    wander_m: float = Field(0.3, ge=0, le=2)
+
+
+class RegistrationSpec(_Strict):
+    """How the simulated scans are registered into estimated poses and a pose graph."""
+
+    method: Literal["icp_p2l", "gicp"] = "gicp"
+    loop_radius_m: float = Field(8.0, ge=0)  # 0: no loop closures
+    loop_min_gap: int = Field(30, ge=1)  # scan-index gap between the two ends of a loop edge
+
+
+class Recipe(_Strict):
+    """A scene recipe: world, sensor, drive and registration, with one seed for the lidar and drive."""
+
+    name: str
+    seed: int = 0
+    sensor: Literal["hdl32", "hdl64"] = "hdl32"
+    world: WorldSpec
+    drive: DriveSpec
+    registration: RegistrationSpec = Field(default_factory=RegistrationSpec)
+    lidar: dict[str, Any] = Field(default_factory=dict)  # LidarEffects overrides, e.g. {random_drop: 0.1}
+
+    @model_validator(mode="after")
+    def _drive_fits(self) -> Recipe:
+        d, rate = self.drive, get_sensor(self.sensor).rate_hz
+        need = d.start_m + (d.n_scans - 1) * d.scan_every * d.speed_mps / rate * (1 + SPEED_JITTER)
+        if need > self.world.length_m:
+            raise ValueError(f"drive needs ~{need:.0f} m of path but world.length_m is {self.world.length_m:.0f}")
+        self.effects()
+        return self
+
+    def effects(self) -> LidarEffects:
+        """The lidar effects: defaults with the recipe's overrides."""
+        known = LidarEffects.__dataclass_fields__
+        unknown = sorted(set(self.lidar) - set(known))
+        if unknown:
+            raise ValueError(f"unknown lidar effect {unknown[0]!r}; known: {', '.join(known)}")
+        try:
+            return pydantic.TypeAdapter(LidarEffects).validate_python(self.lidar)
+        except pydantic.ValidationError as exc:
+            err = exc.errors()[0]
+            raise ValueError(f"lidar.{'.'.join(map(str, err['loc']))}: {err['msg']}") from None
+
+
+def load_recipe(path: str | Path) -> Recipe:
+    """Read and validate a recipe YAML; FactError with one line naming the file on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise FactError("recipe not found", path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise FactError(f"unreadable YAML: {problem}", path, None if mark is None else mark.line + 1) from None
+    if not isinstance(data, dict):
+        raise FactError("a recipe must be a YAML mapping", path)
+    data.setdefault("name", path.stem)
+    try:
+        return Recipe.model_validate(data)
+    except pydantic.ValidationError as exc:
+        errs = exc.errors()
+        loc = ".".join(str(x) for x in errs[0]["loc"])
+        more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+        msg = errs[0]["msg"].removeprefix("Value error, ")
+        raise FactError(f"invalid recipe: {loc + ': ' if loc else ''}{msg}{more}", path) from None
+
+
+def get_world(recipe: Recipe) -> World:
+    """The recipe's world."""
+    return build_world(**recipe.world)
+
+
+def get_lidar(recipe: Recipe, world: World) -> Lidar:
+    """The recipe's lidar in a world (holds the ray-casting scene: build once, scan many)."""
+    return Lidar(world, get_sensor(recipe.sensor), effects=recipe.effects(), seed=recipe.seed)
+
+
+def get_poses(recipe: Recipe, world: World) -> np.ndarray:
+    """Ground-truth (N,4,4) T_world_sensor of the recipe's drive."""
+    d = recipe.drive
+    return drive_poses(
+        world,
+        get_sensor(recipe.sensor),
+        speed_mps=d.speed_mps,
+        n_scans=d.n_scans,
+        every=d.scan_every,
+        start_m=d.start_m,
+        seed=recipe.seed,
+        sensor_height=d.sensor_height_m,
+        wander_m=d.wander_m,
+        speed_jitter=SPEED_JITTER,
+    )
+
+
+def scan_rng(recipe: Recipe) -> np.random.Generator:
+    """The random generator for the recipe's scans (noise and drops), in scan order."""
+    return np.random.default_rng([recipe.seed, 3])
