@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(HOME)/.cache/fact
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-slow lint browser-deps clean-cache
+.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
