@@ -30,14 +30,29 @@ def crop_range(points: np.ndarray, sensor: SensorModel | None) -> np.ndarray:
     return points[(r >= sensor.min_range_m) & (r <= sensor.max_range_m)]
 
 
+# Coarse stage before the chosen method: GICP on 1 m voxels with wide correspondences, so that scans a few
+# metres apart converge from the constant-velocity guess (wider still for the first pair, which has none).
+COARSE = {"voxel": 1.0, "max_corr": 2.5}
+COARSE_FIRST_MAX_CORR = 6.0
+
+
 def _chained(
-    scans: Sequence[Scan], sensor: SensorModel | None, method: str, init: InitGuess, bar: tqdm, reg_kw: dict
+    scans: Sequence[Scan],
+    sensor: SensorModel | None,
+    method: str,
+    init: InitGuess,
+    bar: tqdm,
+    reg_kw: dict,
+    coarse: bool,
 ) -> tuple[list[np.ndarray], list[RegResult]]:
     rel, results = [], []
     target = crop_range(scans[0].points, sensor)
     for k in range(1, len(scans)):
         source = crop_range(scans[k].points, sensor)
         guess = rel[-1] if (init == "constant_velocity" and rel) else np.eye(4)
+        if coarse:
+            wide = {**COARSE, "max_corr": COARSE_FIRST_MAX_CORR} if not rel else COARSE
+            guess = register(source, target, guess, "gicp", **wide).T
         res = register(source, target, guess, method, **reg_kw)
         rel.append(res.T)
         results.append(res)
@@ -75,13 +90,14 @@ def estimate_odometry(
     *,
     start_pose: np.ndarray | None = None,
     progress: bool = True,
+    coarse: bool = True,
     **reg_kw,
 ) -> tuple[np.ndarray, list[RegResult]]:
     """Poses T_world_sensor (poses[0] = start_pose or identity) and one RegResult per consecutive pair.
 
     Pair (k-1, k) registers scan k into scan k-1 from the previous relative motion ('constant_velocity') or
-    identity; extra keywords go to the registration function, over ``ODOMETRY_DEFAULTS``. 'kiss' runs
-    kiss-icp's scan-to-map pipeline (its own motion model; ``init`` is ignored) and reports results without
+    identity, refined first by a coarse GICP stage unless ``coarse`` is False; extra keywords go to the
+    registration function, over ``ODOMETRY_DEFAULTS``. 'kiss' runs kiss-icp's scan-to-map pipeline (its own motion model; ``init`` is ignored) and reports results without
     quality numbers (NaN) and with identity information.
     """
     if len(scans) == 0:
@@ -97,7 +113,8 @@ def estimate_odometry(
             nan = float("nan")
             results = [RegResult(T, nan, nan, np.eye(6), "kiss") for T in rel]
         else:
-            rel, results = _chained(scans, sensor, method, init, bar, {**ODOMETRY_DEFAULTS.get(method, {}), **reg_kw})
+            reg_kw = {**ODOMETRY_DEFAULTS.get(method, {}), **reg_kw}
+            rel, results = _chained(scans, sensor, method, init, bar, reg_kw, coarse)
     poses = np.empty((len(scans), 4, 4))
     poses[0] = np.eye(4) if start_pose is None else start_pose
     for k, T in enumerate(rel):
