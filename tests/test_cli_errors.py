@@ -96,7 +96,17 @@ def kitti_root(tmp_path):
 
 
 def _kitti_argv(root):
-    return ["import", "kitti", root, "--sequence", "00", "--poses", root / "poses" / "00.txt", "--out", root.parent / "out"]
+    return [
+        "import",
+        "kitti",
+        root,
+        "--sequence",
+        "00",
+        "--poses",
+        root / "poses" / "00.txt",
+        "--out",
+        root.parent / "out",
+    ]
 
 
 def test_good_kitti_import(kitti_root, capsys):
