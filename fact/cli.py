@@ -8,6 +8,7 @@ from pathlib import Path
 import typer
 
 from fact.cliutil import run_app
+from fact.errors import FactError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="FACT: misalignment classification for lidar maps.")
 import_app = typer.Typer(no_args_is_help=True, help="Import a dataset into a native scene folder.")
@@ -127,6 +128,100 @@ def export_cmd(
 
     written = export_scene(load_scene(scene_dir), out, voxel_m=voxel)
     typer.echo("wrote " + ", ".join(str(p) for p in written.values()))
+
+
+dataset_app = typer.Typer(no_args_is_help=True, help="Build feature datasets from simulated scenes.")
+app.add_typer(dataset_app, name="dataset")
+
+
+@dataset_app.command("build")
+def dataset_build(
+    out: Path = typer.Option(..., "--out", help="shard folder (resumed when it exists)"),
+    task: str = typer.Option("pcr", help="pcr (5 epsilon classes) or synthetic (10 CorAl levels)"),
+    scenes: int = typer.Option(40, help="number of simulated scenes"),
+    scans: int = typer.Option(24, help="scans per scene"),
+    gaps: str = typer.Option("1,2,3", help="scan-index gaps of the pairs"),
+    styles: str = typer.Option("", help="comma list of world styles (default all)"),
+    sensors: str = typer.Option("", help="comma list of sensors (default hdl32,hdl64)"),
+    seed: int = typer.Option(0, help="seed of the scene generator"),
+    workers: int = typer.Option(2, help="parallel workers"),
+) -> None:
+    """Simulate scenes, make registered pairs, extract features into resumable shards."""
+    from fact.dataset import SENSORS, STYLES, BuildConfig, build_dataset, styles_sensors
+
+    if task not in ("pcr", "synthetic"):
+        raise FactError(f"unknown task {task!r}; choose pcr or synthetic")
+    cfg = BuildConfig(task=task, n_scenes=scenes, scans_per_scene=scans, gaps=tuple(int(g) for g in gaps.split(",")),
+                      styles=styles_sensors(styles, STYLES), sensors=styles_sensors(sensors, SENSORS), seed=seed,
+                      workers=workers)  # fmt: skip
+    hist = build_dataset(cfg, out)
+    typer.echo(f"{out}: samples per class {hist}")
+
+
+@app.command()
+def train(
+    config: Path | None = typer.Argument(None, help="training YAML (see fact/train.py TrainConfig)"),
+    data: str = typer.Option("", help="comma list of shard folders (overrides the YAML)"),
+    out: Path | None = typer.Option(None, help="run folder (override the YAML)"),
+    model: str | None = typer.Option(None, help="paper or small"),
+    epochs: int | None = typer.Option(None, help="number of epochs"),
+    resume: bool = typer.Option(False, help="continue from the run folder's last checkpoint"),
+) -> None:
+    """Train a classifier on feature shards (checkpoint every epoch; --resume continues)."""
+    from fact.train import load_config
+    from fact.train import train as run
+
+    folders = [Path(d) for d in data.split(",") if d]
+    over = {k: v for k, v in dict(data=folders, out=out, model=model, epochs=epochs).items() if v}
+    result = run(load_config(config, resume=resume, **over))
+    typer.echo(f"best validation score {result.get('best_score')}")
+
+
+@app.command()
+def predict(
+    scene_dir: Path = typer.Argument(..., help="scene folder"),
+    model: str = typer.Option("pcr", help="shipped model name (pcr, synthetic) or a weights file"),
+    out: Path | None = typer.Option(None, help="output JSON (default SCENE/predictions.json)"),
+) -> None:
+    """Score every pose-graph edge of a scene."""
+    from fact.predict import Predictor, predict_scene, predictions_json, write_predictions
+    from fact.scene import load_scene
+
+    scene = load_scene(scene_dir)
+    predictor = Predictor(model)
+    preds = predict_scene(scene, predictor)
+    path = write_predictions(out or scene_dir / "predictions.json", predictions_json(predictor.name, preds, scene))
+    bad = sum(1 for p in preds if p is not None and p.predicted_class >= 3)
+    typer.echo(f"wrote {path}: {len(preds)} edges, {bad} predicted class 3-4")
+
+
+@app.command()
+def classify(
+    target: Path = typer.Argument(..., help="target scan (.ply/.pcd/.bin), its own sensor frame"),
+    source: Path = typer.Argument(..., help="source scan"),
+    transform: Path = typer.Option(..., help="4x4 (or 3x4) text file: T_target_source"),
+    sensor: str = typer.Option("hdl32", help="hdl32 or hdl64"),
+    model: str = typer.Option("pcr", help="model name or weights file"),
+) -> None:
+    """Classify one registered pair."""
+    import numpy as np
+
+    from fact.formats.pointcloud import read_scan
+    from fact.predict import Predictor, summarise
+    from fact.sensors import get_sensor
+
+    try:
+        vals = np.loadtxt(transform, dtype=np.float64).reshape(-1)
+    except ValueError:
+        raise FactError("transform must hold 12 or 16 numbers", transform) from None
+    if vals.size not in (12, 16) or not np.all(np.isfinite(vals)):
+        raise FactError(f"transform must hold 12 or 16 finite numbers, found {vals.size}", transform)
+    T = np.eye(4)
+    T[: vals.size // 4] = vals.reshape(-1, 4)
+    probs, _ = Predictor(model).score_pair(read_scan(target).points, read_scan(source).points, T, get_sensor(sensor))
+    p = summarise(probs, 0, 1, "pair")
+    typer.echo(f"class {p.predicted_class}  expected error {p.expected_error_m:.3f} m  probabilities "
+               + " ".join(f"{x:.3f}" for x in p.probabilities))  # fmt: skip
 
 
 def main() -> None:

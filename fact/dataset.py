@@ -1,0 +1,199 @@
+"""`fact dataset build`: simulated scenes -> registered pairs -> features, into resumable shards.
+
+Two tasks share one builder:
+- ``pcr``: the five epsilon classes. Each pair gives an 'icp' item (the paper's point-to-plane ICP from
+  an initial guess with odometry-like error, labelled by the epsilon it reaches) and a 'perturbed' item
+  (ground truth perturbed about a random axis and direction with a magnitude that hits an epsilon drawn
+  uniformly inside a class drawn uniformly), so that the model judges alignment, not ICP's error pattern,
+  and every class gets a fair share.
+- ``synthetic``: the CorAl-style ten classes (theta, e_d) = (0.01 k, 0.1 k), random sign and direction.
+
+Scenes are generated from a seed: world style and sensor cycle over the lists given, so all styles and
+both sensors appear. Items are keyed ``scene:target-source:source``; a restarted build skips done keys.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from fact.geometry import SYNTHETIC_LEVELS, epsilon, exp_se3, pcr_class, relative, synthetic_perturbation
+from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
+
+STYLES = ("urban", "suburban", "highway", "carpark", "corridor")
+SENSORS = ("hdl32", "hdl64")
+CLASS4_MAX_EPS_M = 2.0  # perturbed class-4 targets are drawn in [0.5, 2.0] m
+# Odometry-like error of the ICP initial guess: rotation (rad) and translation (m) scales.
+ICP_INIT_NOISE = (0.03, 0.6)
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What a dataset build makes; the feature settings enter the shards' config hash."""
+
+    task: str = "pcr"
+    n_scenes: int = 40
+    scans_per_scene: int = 24
+    gaps: tuple[int, ...] = (1, 2, 3)
+    styles: tuple[str, ...] = STYLES
+    sensors: tuple[str, ...] = SENSORS
+    seed: int = 0
+    n_samples: int = 1024
+    sinkhorn_max_points: int | None = 256
+    workers: int = 2
+
+    def feature_settings(self) -> dict:
+        return {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
+
+
+def scene_recipe(cfg: BuildConfig, k: int):
+    """The k-th generated scene: style and sensor cycle, spacing and speed vary with the seed."""
+    from fact.sensors import get_sensor
+    from fact.sim.recipe import Recipe
+
+    rng = np.random.default_rng([cfg.seed, k])
+    style = cfg.styles[k % len(cfg.styles)]
+    sensor = cfg.sensors[(k // len(cfg.styles)) % len(cfg.sensors)]
+    rate = get_sensor(sensor).rate_hz
+    speed = float(rng.uniform(6.0, 14.0))
+    spacing = float(rng.uniform(1.5, 4.5))  # metres between consecutive scans
+    every = max(1, int(round(spacing * rate / speed)))
+    need = (cfg.scans_per_scene - 1) * every * speed / rate * 1.1
+    return Recipe.model_validate(
+        {
+            "name": f"{cfg.task}-{cfg.seed}-{k:03d}-{style}-{sensor}",
+            "seed": int(rng.integers(1 << 30)),
+            "sensor": sensor,
+            "world": {"style": style, "seed": int(rng.integers(1 << 30)), "length_m": need + 150.0},
+            "drive": {"speed_mps": speed, "n_scans": cfg.scans_per_scene, "scan_every": every, "start_m": 20.0},
+            "registration": {"loop_radius_m": 0},
+        }
+    )
+
+
+def perturbation_for_epsilon(points: np.ndarray, target_eps: float, rng: np.random.Generator) -> np.ndarray:
+    """A random-axis, random-direction perturbation D whose epsilon (T D vs T) is target_eps."""
+    axis = rng.normal(size=3)
+    direction = rng.normal(size=3)
+    mix = rng.uniform(0.0, 1.0)  # share of the error from rotation
+    xi = np.r_[mix * axis / np.linalg.norm(axis) * 0.05, (1 - mix) * direction / np.linalg.norm(direction)]
+    lo, hi = 0.0, 1.0
+    while epsilon(points, np.eye(4), exp_se3(hi * xi)) < target_eps:
+        hi *= 2.0
+    for _ in range(40):  # bisection on the scale
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if epsilon(points, np.eye(4), exp_se3(mid * xi)) < target_eps else (lo, mid)
+    return exp_se3(0.5 * (lo + hi) * xi)
+
+
+def _eps_target(k: int, rng: np.random.Generator) -> float:
+    from fact.geometry import CLASS_BOUNDS_M
+
+    bounds = (0.0, *CLASS_BOUNDS_M, CLASS4_MAX_EPS_M)
+    return float(rng.uniform(bounds[k], bounds[k + 1]))
+
+
+# Worker state: the current scene's scans, shared with forked workers.
+_SCENE: dict = {}
+
+
+def _item(args: tuple) -> Sample | None:
+    """Estimate, label and featurise one item (runs in a worker)."""
+    import torch
+
+    from fact.pair import extract_pair_features
+    from fact.registration import icp_point_to_plane
+
+    torch.set_num_threads(1)
+    key, i, j, source, seed = args
+    cfg: BuildConfig = _SCENE["cfg"]
+    scans, gt, sensor = _SCENE["scans"], _SCENE["gt"], _SCENE["sensor"]
+    rng = np.random.default_rng(seed)
+    T_true = relative(gt[i], gt[j])
+    src, tgt = scans[j].points, scans[i].points
+    if source == "icp":
+        noise = exp_se3(np.r_[rng.normal(size=3) * ICP_INIT_NOISE[0], rng.normal(size=3) * ICP_INIT_NOISE[1]])
+        T_est = icp_point_to_plane(src, tgt, T_true @ noise).T
+    elif source == "perturbed":
+        T_est = T_true @ perturbation_for_epsilon(src, _eps_target(int(rng.integers(5)), rng), rng)
+    else:
+        level = int(rng.integers(len(SYNTHETIC_LEVELS)))
+        T_est = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)
+    eps = epsilon(src, T_true, T_est)
+    label = level if source == "synthetic" else int(pcr_class(eps))
+    try:
+        f = extract_pair_features(tgt, src, T_est, sensor, n_samples=cfg.n_samples, seed=rng,
+                                  sinkhorn_max_points=cfg.sinkhorn_max_points, workers=1)  # fmt: skip
+    except Exception:  # noqa: BLE001 - a pair without co-visible points yields no sample
+        return None
+    return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
+
+
+def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
+    """(key, target, source, kind, seed) of every item of one scene."""
+    kinds = ("icp", "perturbed") if cfg.task == "pcr" else ("synthetic",)
+    items = []
+    for gap in cfg.gaps:
+        for i in range(n_scans - gap):
+            for kind in kinds:
+                key = f"{scene_id}:{i}-{i + gap}:{kind}"
+                items.append(
+                    (key, i, i + gap, kind, int(np.frombuffer(key.encode(), np.uint8).sum()) * 7919 + cfg.seed)
+                )
+    return items
+
+
+def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> dict:
+    """Build (or resume) a shard folder; returns the class histogram of everything written so far."""
+    from fact.features import FEATURE_NAMES
+    from fact.sensors import get_sensor
+    from fact.sim.simulate import simulate_scans
+
+    meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
+                     extra={"build": {k: v for k, v in cfg.__dict__.items()}})  # fmt: skip
+    ctx = mp.get_context("fork")
+    with ShardWriter(out, meta) as writer:
+        for k in tqdm(range(cfg.n_scenes), desc="scenes", unit="scene", disable=not progress):
+            rec = scene_recipe(cfg, k)
+            items = [it for it in scene_items(cfg, rec.name, cfg.scans_per_scene) if it[0] not in writer]
+            if not items:
+                continue
+            scene = simulate_scans(rec, progress=False)
+            _SCENE.update(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=get_sensor(rec.sensor),
+                          scene_id=rec.name)  # fmt: skip
+            with ctx.Pool(cfg.workers) as pool:
+                bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
+                for it, sample in zip(items, pool.imap(_item, items, chunksize=2)):
+                    if sample is None:
+                        writer.skip(it[0])
+                    else:
+                        writer.append(sample)
+                    bar.update()
+                bar.close()
+            writer.flush()
+    return class_histogram(out)
+
+
+def class_histogram(root: str | Path) -> dict:
+    """Counts per class and per source over a shard folder."""
+    from fact.shards import load_shard, read_meta, shard_files
+
+    n = read_meta(root).n_classes
+    counts = np.zeros(n, np.int64)
+    by_source: dict[str, np.ndarray] = {}
+    for path in shard_files(root):
+        z = load_shard(path)
+        counts += np.bincount(z["label"], minlength=n)
+        for s in np.unique(z["source"]):
+            m = z["source"] == s
+            by_source[str(s)] = by_source.get(str(s), np.zeros(n, np.int64)) + np.bincount(z["label"][m], minlength=n)
+    return {"total": counts.tolist(), **{k: v.tolist() for k, v in by_source.items()}}
+
+
+def styles_sensors(values: str, default: tuple[str, ...]) -> tuple[str, ...]:
+    """A comma list from the CLI, or the default."""
+    return tuple(v for v in values.split(",") if v) or default

@@ -1,0 +1,165 @@
+"""Scoring edges with a trained model: one pair (the viewer's API) or a whole scene (`fact predict`)."""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from fact.geometry import CLASS_BOUNDS_M, pcr_class
+from fact.modelio import LoadedModel, load_model
+from fact.pair import PairFeatures, extract_pair_features
+from fact.scene import Edge, Scene
+from fact.sensors import SensorModel
+
+# Representative epsilon of each class for the expected error: interval midpoints, 0.75 m for I4.
+CLASS_EPS_M = (0.015, 0.065, 0.175, 0.375, 0.75)
+TTA_DRAWS = 4  # random point subsets averaged when the network takes fewer points than extracted
+
+
+@dataclass
+class EdgePrediction:
+    """A model's verdict on one edge."""
+
+    target: int
+    source: int
+    kind: str
+    probabilities: list[float]
+    predicted_class: int
+    expected_error_m: float
+    entropy: float
+
+    @property
+    def p_bad(self) -> float:
+        """Probability that epsilon >= 0.25 m (classes 3-4)."""
+        return float(sum(self.probabilities[3:]))
+
+
+def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePrediction:
+    """EdgePrediction from class probabilities."""
+    p = np.asarray(probs, np.float64)
+    ent = float(-(p * np.log(np.clip(p, 1e-12, None))).sum())
+    exp = float(p @ np.asarray(CLASS_EPS_M[: len(p)])) if len(p) == len(CLASS_EPS_M) else float("nan")
+    return EdgePrediction(target, source, kind, [float(x) for x in p], int(p.argmax()), exp, ent)
+
+
+class Predictor:
+    """A loaded model that scores pairs; keep one and call it after every edit (no reload)."""
+
+    def __init__(self, model: str | Path | LoadedModel = "pcr", *, threads: int | None = None, seed: int = 0):
+        self.loaded = model if isinstance(model, LoadedModel) else load_model(model)
+        self.name = str(model) if not isinstance(model, LoadedModel) else self.loaded.meta.get("name", "model")
+        self.seed = seed
+        if threads:
+            torch.set_num_threads(threads)
+
+    @property
+    def n_points(self) -> int:
+        return self.loaded.config.npoints
+
+    def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
+        """The pair's network input and diagnostics."""
+        return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
+                                     sinkhorn_max_points=self.loaded.meta.get("sinkhorn_max_points", 256))  # fmt: skip
+
+    @torch.no_grad()
+    def probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
+        """(n, n_classes) class probabilities of featurised pairs."""
+        coords = torch.from_numpy(np.stack([f.coords for f in feats]))
+        x = torch.from_numpy(np.stack([f.features for f in feats]))
+        n_all, n = coords.shape[1], self.n_points
+        model = self.loaded.model
+        if n >= n_all:
+            return torch.softmax(model(coords, x), -1).numpy()
+        gen = torch.Generator().manual_seed(self.seed)
+        total = 0
+        for _ in range(TTA_DRAWS):
+            idx = torch.randperm(n_all, generator=gen)[:n]
+            total = total + torch.softmax(model(coords[:, idx], x[:, idx]), -1)
+        return (total / TTA_DRAWS).numpy()
+
+    def score_pair(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel) -> tuple[np.ndarray, PairFeatures]:
+        """Class probabilities of one registered pair, and its features for display."""
+        f = self.features(target_pts, source_pts, T, sensor)
+        return self.probabilities([f])[0], f
+
+    def score_edge(self, scene: Scene, edge: Edge, T: np.ndarray | None = None) -> EdgePrediction:
+        """Score one edge of a scene (optionally with another estimate T)."""
+        probs, _ = self.score_pair(scene.scans[edge.target].points, scene.scans[edge.source].points,
+                                   edge.T if T is None else T, scene.sensor)  # fmt: skip
+        return summarise(probs, edge.target, edge.source, edge.kind)
+
+
+_JOB: dict = {}
+
+
+def _features_job(k: int) -> PairFeatures | None:
+    torch.set_num_threads(1)
+    scene, edges, pred = _JOB["scene"], _JOB["edges"], _JOB["predictor"]
+    e = edges[k]
+    try:
+        return pred.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor, workers=1)
+    except Exception:  # noqa: BLE001 - reported as an unscored edge
+        return None
+
+
+def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
+                  progress: bool = True, batch: int = 8, callback=None) -> list[EdgePrediction | None]:  # fmt: skip
+    """Score edges (default all) of a scene, features in parallel over the cores; None where unscorable."""
+    edges = scene.edges if edges is None else edges
+    workers = workers or min(2, os.cpu_count() or 1)
+    _JOB.update(scene=scene, edges=edges, predictor=predictor)
+    out: list[EdgePrediction | None] = [None] * len(edges)
+    pending: list[tuple[int, PairFeatures]] = []
+
+    def flush() -> None:
+        if pending:
+            probs = predictor.probabilities([f for _, f in pending])
+            for (k, _), p in zip(pending, probs):
+                out[k] = summarise(p, edges[k].target, edges[k].source, edges[k].kind)
+            pending.clear()
+
+    ctx = mp.get_context("fork")
+    with ctx.Pool(workers) as pool, tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
+        for k, f in enumerate(pool.imap(_features_job, range(len(edges)))):
+            if f is not None:
+                pending.append((k, f))
+            if len(pending) >= batch:
+                flush()
+            bar.update()
+            if callback is not None:
+                callback(k + 1, len(edges))
+    flush()
+    _JOB.clear()
+    return out
+
+
+def predictions_json(model_name: str, preds: list[EdgePrediction | None], scene: Scene | None = None) -> dict:
+    """The predictions.json document; with ground truth, each edge also gets its true epsilon and class."""
+    rows = []
+    for k, p in enumerate(preds):
+        if p is None:
+            e = scene.edges[k] if scene is not None else None
+            rows.append({"target": e.target if e else None, "source": e.source if e else None, "error": "unscored"})
+            continue
+        row = asdict(p)
+        if scene is not None and scene.gt_poses is not None:
+            eps = scene.true_epsilon(scene.edges[k])
+            row["true_epsilon_m"], row["true_class"] = eps, int(pcr_class(eps))
+        rows.append(row)
+    return {"model": model_name, "class_bounds_m": list(CLASS_BOUNDS_M), "edges": rows}
+
+
+def write_predictions(path: str | Path, doc: dict) -> Path:
+    """Write predictions JSON atomically."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)
+    return path
