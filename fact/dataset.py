@@ -43,7 +43,7 @@ class BuildConfig:
     sensors: tuple[str, ...] = SENSORS
     seed: int = 0
     n_samples: int = 1024
-    sinkhorn_max_points: int | None = 256
+    sinkhorn_max_points: int | None = 64  # Sinkhorn cap per side: ~1.2x less time per pair, see fact/pair.py
     workers: int = 2
 
     def feature_settings(self) -> dict:
