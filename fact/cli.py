@@ -224,6 +224,25 @@ def classify(
                + " ".join(f"{x:.3f}" for x in p.probabilities))  # fmt: skip
 
 
+@app.command()
+def bench(
+    pairs: int = typer.Option(5, help="number of simulated HDL-32E pairs"),
+    json_out: Path | None = typer.Option(None, "--json", help="write the timings as JSON"),
+    reference: bool = typer.Option(True, help="also time the straightforward reference pipeline"),
+    sinkhorn_cap: int = typer.Option(64, help="Sinkhorn points per side (0: exact)"),
+) -> None:
+    """Time per-pair feature extraction (per-stage medians) against the reference pipeline."""
+    from fact.bench import run_bench
+
+    res = run_bench(pairs, reference=reference, sinkhorn_max_points=sinkhorn_cap or None, json_path=json_out)
+    typer.echo(f"per pair: median {res['per_pair_s']['median']:.2f} s (min {res['per_pair_s']['min']:.2f}, "
+               f"max {res['per_pair_s']['max']:.2f}) over {res['n_pairs']} pairs")  # fmt: skip
+    if "reference_per_pair_s" in res:
+        typer.echo(f"reference: median {res['reference_per_pair_s']['median']:.2f} s")
+    for k, v in res["stages_s"].items():
+        typer.echo(f"  {k:14s} {v:.3f} s")
+
+
 def main() -> None:
     """Entry point of the `fact` command."""
     sys.exit(run_app(app, "fact"))

@@ -43,7 +43,7 @@ class BuildConfig:
     sensors: tuple[str, ...] = SENSORS
     seed: int = 0
     n_samples: int = 1024
-    sinkhorn_max_points: int | None = 64  # Sinkhorn cap per side: ~1.2x less time per pair, see fact/pair.py
+    sinkhorn_max_points: int | None = 64  # Sinkhorn cap per side: ~1.8x faster pairs; effect measured in fact/pair.py notes
     workers: int = 2
 
     def feature_settings(self) -> dict:
@@ -154,7 +154,7 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
     from fact.sim.simulate import simulate_scans
 
     meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
-                     extra={"build": {k: v for k, v in cfg.__dict__.items()}})  # fmt: skip
+                     extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
     ctx = mp.get_context("fork")
     with ShardWriter(out, meta) as writer:
         for k in tqdm(range(cfg.n_scenes), desc="scenes", unit="scene", disable=not progress):

@@ -65,8 +65,10 @@ class Predictor:
 
     def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
         """The pair's network input and diagnostics."""
+        settings = self.loaded.meta.get("feature_settings") or {}
         return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
-                                     sinkhorn_max_points=self.loaded.meta.get("sinkhorn_max_points", 256))  # fmt: skip
+                                     n_samples=settings.get("n_samples", 1024),
+                                     sinkhorn_max_points=settings.get("sinkhorn_max_points"))  # fmt: skip
 
     @torch.no_grad()
     def probabilities(self, feats: list[PairFeatures]) -> np.ndarray:

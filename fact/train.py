@@ -367,6 +367,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         "task": meta.task,
         "feature_names": list(meta.feature_names),
         "class_bounds_m": list(CLASS_BOUNDS_M),
+        "feature_settings": meta.extra.get("feature_settings", {}),
         "trained_on": {
             "data": [str(p) for p in config.data],
             "config_hash": meta.config_hash,
