@@ -1,0 +1,76 @@
+"""Prediction API and `fact predict` with an (untrained) model: shapes, JSON document, ground-truth columns."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from fact.cli import app
+from fact.cliutil import run_app
+from fact.features import FEATURE_NAMES
+from fact.geometry import CLASS_BOUNDS_M
+from fact.model import ModelConfig, build_model
+from fact.modelio import save_model
+from fact.predict import CLASS_EPS_M, Predictor, predict_scene, predictions_json, summarise
+from fact.scene import odometry_edges, save_scene
+from fact.sim.recipe import Recipe
+from fact.sim.simulate import simulate_scans
+
+
+@pytest.fixture(scope="module")
+def weights(tmp_path_factory):
+    torch.manual_seed(0)
+    cfg = ModelConfig.small(npoints=128)
+    path = tmp_path_factory.mktemp("m") / "toy.pt"
+    meta = {"task": "pcr", "feature_names": list(FEATURE_NAMES), "class_bounds_m": list(CLASS_BOUNDS_M),
+            "feature_settings": {"n_samples": 128, "sinkhorn_max_points": 32}}  # fmt: skip
+    return save_model(path, build_model(cfg).eval(), cfg, meta)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    rec = Recipe.model_validate({
+        "name": "p", "seed": 1, "sensor": "hdl32", "world": {"style": "urban", "seed": 1, "length_m": 150},
+        "drive": {"speed_mps": 8, "n_scans": 3, "scan_every": 5}, "registration": {"loop_radius_m": 0},
+    })  # fmt: skip
+    s = simulate_scans(rec, progress=False)
+    s.edges = odometry_edges(s.poses)
+    s.edges[1].T[:3, 3] += [0.4, 0.0, 0.0]  # a bad edge: 0.4 m
+    return s
+
+
+def test_summarise_expected_error_and_entropy():
+    p = summarise(np.array([0, 0, 1.0, 0, 0]), 3, 4, "loop")
+    assert p.predicted_class == 2 and p.expected_error_m == pytest.approx(CLASS_EPS_M[2]) and p.entropy < 1e-9
+    u = summarise(np.full(5, 0.2), 0, 1, "odometry")
+    assert u.entropy == pytest.approx(np.log(5)) and u.p_bad == pytest.approx(0.4)
+
+
+def test_score_pair_and_scene(weights, scene):
+    pred = Predictor(weights)
+    probs, feats = pred.score_pair(scene.scans[0].points, scene.scans[1].points, scene.edges[0].T, scene.sensor)
+    assert probs.shape == (5,) and probs.sum() == pytest.approx(1.0, abs=1e-5)
+    assert feats.coords.shape == (256, 3)  # the model's feature settings (128 per cloud) are used
+    preds = predict_scene(scene, pred, progress=False)
+    assert [(p.target, p.source) for p in preds] == [(0, 1), (1, 2)]
+    doc = predictions_json("toy", preds, scene)
+    assert doc["class_bounds_m"] == list(CLASS_BOUNDS_M)
+    e = doc["edges"][1]
+    assert set(e) >= {"target", "source", "kind", "probabilities", "predicted_class", "expected_error_m"}
+    assert e["true_class"] == 3 and e["true_epsilon_m"] == pytest.approx(0.4, rel=1e-6)
+    # Same input, same answer (the viewer re-scores after edits).
+    assert pred.score_edge(scene, scene.edges[0]).probabilities == pytest.approx(preds[0].probabilities, abs=1e-6)
+
+
+def test_predict_cli(weights, scene, tmp_path):
+    save_scene(scene, tmp_path / "s")
+    assert run_app(app, "fact", ["predict", str(tmp_path / "s"), "--model", str(weights)]) == 0
+    doc = json.loads((tmp_path / "s" / "predictions.json").read_text())
+    assert doc["model"] == str(weights) and len(doc["edges"]) == 2
+
+
+def test_predict_missing_model(tmp_path, scene, capsys):
+    save_scene(scene, tmp_path / "s")
+    assert run_app(app, "fact", ["predict", str(tmp_path / "s"), "--model", str(tmp_path / "none.pt")]) == 2
+    assert "none.pt" in capsys.readouterr().err
