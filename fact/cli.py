@@ -224,6 +224,43 @@ def classify(
                + " ".join(f"{x:.3f}" for x in p.probabilities))  # fmt: skip
 
 
+@app.command("eval")
+def eval_cmd(
+    scenes: list[Path] = typer.Argument(..., help="scene folders with ground truth"),
+    model: str = typer.Option("pcr", help="model name or weights file"),
+    out: Path = typer.Option(Path("eval"), help="folder for report.json and confusion.png"),
+) -> None:
+    """Predict every edge of held-out scenes and score against ground truth (accuracy, within-one, recall)."""
+    import json
+
+    import numpy as np
+
+    from fact.evaluate import confusion_png, pcr_metrics
+    from fact.geometry import pcr_class
+    from fact.predict import Predictor, predict_scene
+    from fact.scene import load_scene
+
+    predictor = Predictor(model)
+    true, pred, p_bad, per_scene = [], [], [], {}
+    for root in scenes:
+        scene = load_scene(root)
+        if scene.gt_poses is None:
+            raise FactError("scene has no ground truth to evaluate against", root)
+        preds = predict_scene(scene, predictor)
+        t = [int(pcr_class(scene.true_epsilon(e))) for e, p in zip(scene.edges, preds) if p is not None]
+        q = [p for p in preds if p is not None]
+        per_scene[str(root)] = pcr_metrics(np.array(t), np.array([p.predicted_class for p in q]))
+        true += t
+        pred += [p.predicted_class for p in q]
+        p_bad += [p.p_bad for p in q]
+    report = pcr_metrics(np.array(true), np.array(pred), np.array(p_bad))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps({"model": str(model), "all": report, "scenes": per_scene}, indent=1))
+    confusion_png(np.array(report["confusion"]), out / "confusion.png", f"{model}: {len(true)} edges")
+    typer.echo(f"{len(true)} edges: accuracy {report['accuracy']:.3f}, within one {report['within_one']:.3f}, "
+               f"eps>=0.25 recall {report['bad_recall']:.3f} precision {report['bad_precision']:.3f}; wrote {out}")  # fmt: skip
+
+
 @app.command()
 def bench(
     pairs: int = typer.Option(5, help="number of simulated HDL-32E pairs"),
