@@ -28,7 +28,7 @@ STYLES = ("urban", "suburban", "highway", "carpark", "corridor")
 SENSORS = ("hdl32", "hdl64")
 CLASS4_MAX_EPS_M = 2.0  # perturbed class-4 targets are drawn in [0.5, 2.0] m
 # Odometry-like error of the ICP initial guess: rotation (rad) and translation (m) scales.
-ICP_INIT_NOISE = (0.03, 0.6)
+ICP_INIT_NOISE = (0.01, 0.25)
 
 
 @dataclass(frozen=True)
