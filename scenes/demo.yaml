@@ -1,25 +1,32 @@
-# The demo drive: city blocks (easy), then open road, a sparse car park and a dead-end corridor
-# (hard: few or degenerate features), and back along the same road into the city. Streets,
-# the car park aisles and the corridor are driven more than once, so loop closures exist.
+# The demo drive (180 scans, ~520 m): a few city streets (easy), then a sparse open road, a small
+# car park and a dead-end corridor (hard: few or degenerate features, tight turns), back out of the
+# corridor and through the car park again, so the corridor and car park give loop closures.
+# Tuned (seeds included) so that real GICP odometry leaves ~9 % of edges in classes 3-4 and ~14 %
+# in classes 1-2; the whole-scene prediction stays small (~210 edges). Odometry is chained, so one
+# bad edge bends the rest of the drive: the estimated map is visibly broken until it is fixed.
 name: demo
-seed: 7
+seed: 5
 sensor: hdl32
 world:
   style: mixed
-  seed: 7
-  length_m: 1900
+  seed: 5
+  length_m: 950          # one lap of the route; the drive covers only part of it
   params:
     urban_blocks: [2, 2]
-    urban_walk_m: 120
-    highway_m: 160
-    carpark_walk_m: 150
-    corridor_m: 110
-    carpark: {size_m: [110, 80]}
+    urban_walk_m: 60
+    highway_m: 140
+    carpark_walk_m: 0
+    corridor_m: 80
+    urban: {block_m: [50, 80]}
+    highway: {lane_offset_m: 3.0, median_barrier: false, pole_spacing_m: 100, roadside_per_km: 0}
+    carpark: {size_m: [50, 30]}
+    corridor: {features_per_100m: 2}
 drive:
   speed_mps: 10
-  n_scans: 360
-  scan_every: 10     # HDL-32E at 20 Hz: one scan every 5 m (less at corners)
+  n_scans: 180
+  scan_every: 8          # HDL-32E at 20 Hz: one scan every 0.4 s (~4 m on the open road, less in turns)
+  start_m: 148.8         # ~70 m of city before the open road
 registration:
   method: gicp
-  loop_radius_m: 8
+  loop_radius_m: 6
   loop_min_gap: 30
