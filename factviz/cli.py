@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from fact.cliutil import run_app
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Review and fix a registered lidar map in the browser.")
+app = typer.Typer(
+    add_completion=False, no_args_is_help=True, help="Review and fix a registered lidar map in the browser."
+)
 DEMO_RECIPE = Path(__file__).resolve().parent.parent / "scenes" / "demo.yaml"
 
 
@@ -20,13 +21,25 @@ def _group() -> None:
 
 
 @app.command()
-def demo(cache: Optional[Path] = typer.Option(None, help="cache folder for simulated scenes (default ~/.cache/fact)")) -> None:
+def demo(
+    cache: Path | None = typer.Option(None, help="cache folder for simulated scenes (default ~/.cache/fact)"),
+) -> None:
     """Simulate the demo scene on first run (cached), then open it."""
+    from fact.modelio import MODELS_DIR
     from fact.sim.cache import cached_scene
 
     root = cached_scene(DEMO_RECIPE, cache)
     typer.echo(f"demo scene ready: {root}")
-    typer.echo("the viewer is not built yet (issue 4); open the scene folder with `fact export` meanwhile")
+    if (MODELS_DIR / "pcr.pt").exists() and not (root / "predictions.json").exists():
+        from fact.predict import Predictor, predict_scene, predictions_json, write_predictions
+        from fact.scene import load_scene
+
+        scene = load_scene(root)
+        predictor = Predictor("pcr")
+        write_predictions(root / "predictions.json", predictions_json("pcr", predict_scene(scene, predictor), scene))
+    if (root / "predictions.json").exists():
+        typer.echo(f"predictions: {root / 'predictions.json'}")
+    typer.echo("the viewer is not built yet; until it is, `fact export` writes the map and poses")
 
 
 def main() -> None:
