@@ -139,3 +139,22 @@ def test_bad_recipes_give_one_line_fact_errors(tmp_path, text, match):
 def test_missing_recipe(tmp_path):
     with pytest.raises(FactError, match="recipe not found"):
         load_recipe(tmp_path / "nope.yaml")
+
+
+def test_recipe_with_a_trajectory_file(tmp_path):
+    from fact.formats.kitti_poses import write_kitti_poses
+    from fact.geometry import from_xyz_rpy
+    from fact.sim.recipe import get_poses, get_world, load_recipe
+
+    traj = np.stack([from_xyz_rpy(20.0 + 2 * i, 0.0, 0.0, 0, 0, 0.01 * i) for i in range(5)])
+    write_kitti_poses(tmp_path / "traj.txt", traj)
+    (tmp_path / "r.yaml").write_text(
+        "name: t\nsensor: hdl32\nworld: {style: urban, seed: 0, length_m: 150}\n"
+        "drive: {n_scans: 4, trajectory: traj.txt}\n"
+    )
+    rec = load_recipe(tmp_path / "r.yaml")
+    world = get_world(rec)
+    poses = get_poses(rec, world)
+    assert poses.shape == (4, 4, 4)
+    np.testing.assert_allclose(poses[:, :2, 3], traj[:4, :2, 3])
+    np.testing.assert_allclose(poses[:, 2, 3], world.ground_height(traj[:4, :2, 3]) + 1.8)

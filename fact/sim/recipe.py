@@ -23,8 +23,10 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fact.errors import FactError
+from fact.formats.kitti_poses import read_kitti_poses
+from fact.formats.tum import read_tum
 from fact.sensors import get_sensor
-from fact.sim.drive import drive_poses
+from fact.sim.drive import drive_poses, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
 from fact.sim.worlds import World, build_world, style_params
 
@@ -71,6 +73,10 @@ class DriveSpec(_Strict):
     start_m: float = Field(0.0, ge=0)
     sensor_height_m: float = Field(1.8, gt=0, le=5)
     wander_m: float = Field(0.3, ge=0, le=2)
+    # Instead of driving the world's path: a KITTI or TUM trajectory file (T_world_sensor, z up; relative
+    # paths are taken from the recipe's folder), put on the world's ground; n_scans caps its length.
+    trajectory: Path | None = None
+    trajectory_format: Literal["kitti", "tum"] = "kitti"
 
 
 class RegistrationSpec(_Strict):
@@ -95,6 +101,8 @@ class Recipe(_Strict):
     @model_validator(mode="after")
     def _drive_fits(self) -> Recipe:
         d, rate = self.drive, get_sensor(self.sensor).rate_hz
+        if d.trajectory is not None:
+            return self
         need = d.start_m + (d.n_scans - 1) * d.scan_every * d.speed_mps / rate * (1 + SPEED_JITTER)
         if need > self.world.length_m:
             raise ValueError(f"drive needs ~{need:.0f} m of path but world.length_m is {self.world.length_m:.0f}")
@@ -128,6 +136,9 @@ def load_recipe(path: str | Path) -> Recipe:
     if not isinstance(data, dict):
         raise FactError("a recipe must be a YAML mapping", path)
     data.setdefault("name", path.stem)
+    drive = data.get("drive")
+    if isinstance(drive, dict) and drive.get("trajectory"):
+        drive["trajectory"] = str(path.parent / drive["trajectory"])
     try:
         return Recipe.model_validate(data)
     except pydantic.ValidationError as exc:
@@ -151,6 +162,12 @@ def get_lidar(recipe: Recipe, world: World) -> Lidar:
 def get_poses(recipe: Recipe, world: World) -> np.ndarray:
     """Ground-truth (N,4,4) T_world_sensor of the recipe's drive."""
     d = recipe.drive
+    if d.trajectory is not None:
+        if d.trajectory_format == "kitti":
+            traj = read_kitti_poses(d.trajectory)
+        else:
+            traj = read_tum(d.trajectory)[1]
+        return poses_from_trajectory(traj[: d.n_scans], world=world, sensor_height=d.sensor_height_m)
     return drive_poses(
         world,
         get_sensor(recipe.sensor),
