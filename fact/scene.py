@@ -108,17 +108,12 @@ def odometry_edges(poses: np.ndarray) -> list[Edge]:
     return [Edge(i, i + 1, relative(poses[i], poses[i + 1]), "odometry") for i in range(len(poses) - 1)]
 
 
-class FolderScans(Sequence):
-    """Scans of a scene folder, read on access with a small cache."""
+class ScanFiles(Sequence):
+    """Scans read from files on access by ``reader(path) -> Scan``, with a small cache."""
 
-    def __init__(self, files: list[Path], has_intensity: bool, cache: int = 64):
-        self.files = files
-        self.has_intensity = has_intensity
-        self._get = lru_cache(maxsize=cache)(self._read)
-
-    def _read(self, i: int) -> Scan:
-        pts, inten = read_bin(self.files[i])
-        return Scan(pts, inten if self.has_intensity else None)
+    def __init__(self, files: Sequence[str | Path], reader: Callable[[Path], Scan], cache: int = 64):
+        self.files = [Path(f) for f in files]
+        self._get = lru_cache(maxsize=cache)(lambda i: reader(self.files[i]))
 
     def __len__(self) -> int:
         return len(self.files)
@@ -131,6 +126,16 @@ class FolderScans(Sequence):
         if not 0 <= i < len(self):
             raise IndexError(i)
         return self._get(i)
+
+
+def folder_scans(files: list[Path], has_intensity: bool) -> ScanFiles:
+    """The .bin scans of a scene folder (intensity dropped when the scene has none)."""
+
+    def read(path: Path) -> Scan:
+        pts, inten = read_bin(path)
+        return Scan(pts, inten if has_intensity else None)
+
+    return ScanFiles(files, read)
 
 
 @contextmanager
@@ -217,7 +222,7 @@ def load_scene(root: str | Path) -> Scene:
     edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
     ts = meta.get("timestamps")
     scene = Scene(
-        scans=FolderScans(files, bool(meta.get("intensity"))),
+        scans=folder_scans(files, bool(meta.get("intensity"))),
         poses=poses,
         edges=edges,
         sensor=SensorModel.from_dict(meta["sensor"]),

@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from fact.errors import FactError
 from fact.formats.pointbin import check_points, read_bin, write_bin
-from fact.scene import Scan
+from fact.scene import Scan, ScanFiles
 
 PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -373,27 +372,14 @@ def write_points(
 _RECORD_BYTES = {"bin": 16, "nuscenes": 20}
 
 
-class LazyScans(Sequence):
+class LazyScans(ScanFiles):
     """Scans read from files on access (any supported format), with a small cache."""
 
     def __init__(self, files: Sequence[str | Path], cache: int = 64):
-        self.files = [Path(f) for f in files]
+        super().__init__(files, read_scan, cache)
         for f in self.files:  # cheap checks now, so a bad folder fails at import, not mid-run
             if not f.is_file():
                 raise FactError("scan file not found", f)
             rec = _RECORD_BYTES.get(point_format(f))
             if rec and f.stat().st_size % rec:
                 raise FactError(f"size {f.stat().st_size} bytes is not a multiple of {rec} (float32 records)", f)
-        self._get = lru_cache(maxsize=cache)(lambda i: read_scan(self.files[i]))
-
-    def __len__(self) -> int:
-        return len(self.files)
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return [self[k] for k in range(*i.indices(len(self)))]
-        if i < 0:
-            i += len(self)
-        if not 0 <= i < len(self):
-            raise IndexError(i)
-        return self._get(i)
