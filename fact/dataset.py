@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fact.errors import FactError
 from fact.geometry import SYNTHETIC_LEVELS, epsilon, exp_se3, pcr_class, relative, synthetic_perturbation
 from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
 
@@ -128,7 +129,7 @@ def _item(args: tuple) -> Sample | None:
     try:
         f = extract_pair_features(tgt, src, T_est, sensor, n_samples=cfg.n_samples, seed=rng,
                                   sinkhorn_max_points=cfg.sinkhorn_max_points, workers=1)  # fmt: skip
-    except Exception:  # noqa: BLE001 - a pair without co-visible points yields no sample
+    except FactError:  # a pair without co-visible points yields no sample
         return None
     return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
 

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
 from fact.modelio import LoadedModel, load_model
 from fact.pair import PairFeatures, extract_pair_features
@@ -107,7 +108,7 @@ def _features_job(k: int) -> PairFeatures | None:
     e = edges[k]
     try:
         return pred.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor, workers=1)
-    except Exception:  # noqa: BLE001 - reported as an unscored edge
+    except FactError:  # e.g. no co-visible points: reported as an unscored edge
         return None
 
 
