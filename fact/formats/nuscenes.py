@@ -16,7 +16,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.formats.folder import frame_indices, scene_from_files
-from fact.formats.pointbin import check_points
+from fact.formats.pointbin import read_records
 from fact.geometry import from_quat
 from fact.scene import Odometry, Scene
 from fact.sensors import HDL32E
@@ -27,14 +27,7 @@ CHANNEL = "LIDAR_TOP"
 
 def read_nuscenes_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a nuScenes .pcd.bin scan: (N,3) float32 points and (N,) float32 intensity (ring dropped)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FactError("scan file not found", path)
-    size = path.stat().st_size
-    if size % 20:
-        raise FactError(f"size {size} bytes is not a multiple of 20 (float32 x, y, z, intensity, ring)", path)
-    data = np.fromfile(path, dtype="<f4").reshape(-1, 5)
-    check_points(data[:, :3], path)
+    data = read_records(path, ("x", "y", "z", "intensity", "ring"))
     return np.ascontiguousarray(data[:, :3]), np.ascontiguousarray(data[:, 3])
 
 

@@ -18,16 +18,22 @@ def check_points(points: np.ndarray, path: str | Path) -> None:
         raise FactError(f"scan holds {bad} points with NaN or inf coordinates", path)
 
 
-def read_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """Read a .bin scan: (N,3) float32 points and (N,) float32 intensity."""
+def read_records(path: str | Path, fields: tuple[str, ...]) -> np.ndarray:
+    """Read a file of little-endian float32 records with the given fields; (N, len(fields)), checked."""
     path = Path(path)
     if not path.is_file():
         raise FactError("scan file not found", path)
-    size = path.stat().st_size
-    if size % 16:
-        raise FactError(f"size {size} bytes is not a multiple of 16 (float32 x, y, z, intensity)", path)
-    data = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    size, rec = path.stat().st_size, 4 * len(fields)
+    if size % rec:
+        raise FactError(f"size {size} bytes is not a multiple of {rec} (float32 {', '.join(fields)})", path)
+    data = np.fromfile(path, dtype="<f4").reshape(-1, len(fields))
     check_points(data[:, :3], path)
+    return data
+
+
+def read_bin(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a .bin scan: (N,3) float32 points and (N,) float32 intensity."""
+    data = read_records(path, ("x", "y", "z", "intensity"))
     return np.ascontiguousarray(data[:, :3]), np.ascontiguousarray(data[:, 3])
 
 
