@@ -1,11 +1,14 @@
 """`fact dataset build`: simulated scenes -> registered pairs -> features, into resumable shards.
 
 Two tasks share one builder:
-- ``pcr``: the five epsilon classes. Each pair gives an 'icp' item (the paper's point-to-plane ICP from
-  an initial guess with odometry-like error, labelled by the epsilon it reaches) and a 'perturbed' item
-  (ground truth perturbed about a random axis and direction with a magnitude that hits an epsilon drawn
-  uniformly inside a class drawn uniformly), so that the model judges alignment, not ICP's error pattern,
-  and every class gets a fair share.
+- ``pcr``: the five epsilon classes. Each pair gives an 'odometry' item (the registration a mapping
+  pipeline really makes: chained odometry from a constant-velocity guess with a coarse stage, the scene's
+  method alternating between point-to-plane ICP and GICP; pairs several scans apart are registered from
+  the chained guess; labelled by the epsilon reached, sliding failures on degenerate stretches included)
+  and a 'perturbed' item (ground truth perturbed so that epsilon hits a value drawn uniformly inside a
+  class drawn uniformly; half of them slide along the direction of travel, the rest about a random axis
+  and direction), so that the model judges alignment, not one registration's error pattern, and every
+  class gets a fair share.
 - ``synthetic``: the CorAl-style ten classes (theta, e_d) = (0.01 k, 0.1 k), random sign and direction.
 
 Scenes are generated from a seed: world style and sensor cycle over the lists given, so all styles and
@@ -25,11 +28,11 @@ from fact.errors import FactError
 from fact.geometry import SYNTHETIC_LEVELS, epsilon, exp_se3, pcr_class, relative, synthetic_perturbation
 from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
 
-STYLES = ("urban", "suburban", "highway", "carpark", "corridor")
+STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
 SENSORS = ("hdl32", "hdl64")
-CLASS4_MAX_EPS_M = 2.0  # perturbed class-4 targets are drawn in [0.5, 2.0] m
-# Odometry-like error of the ICP initial guess: rotation (rad) and translation (m) scales.
-ICP_INIT_NOISE = (0.01, 0.25)
+ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
+CLASS4_MAX_EPS_M = 10.0  # perturbed class-4 targets are drawn log-uniformly in [0.5, 10] m
+SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
 
 
 @dataclass(frozen=True)
@@ -76,12 +79,24 @@ def scene_recipe(cfg: BuildConfig, k: int):
     )
 
 
-def perturbation_for_epsilon(points: np.ndarray, target_eps: float, rng: np.random.Generator) -> np.ndarray:
-    """A random-axis, random-direction perturbation D whose epsilon (T D vs T) is target_eps."""
+def perturbation_for_epsilon(
+    points: np.ndarray, target_eps: float, rng: np.random.Generator, slide: np.ndarray | None = None
+) -> np.ndarray:
+    """A perturbation D whose epsilon (T D vs T) is target_eps.
+
+    Random rotation axis and translation direction, or, given a unit ``slide`` direction (source frame), a
+    translation along it with a little rotation: the failure of odometry on a degenerate stretch.
+    """
     axis = rng.normal(size=3)
-    direction = rng.normal(size=3)
-    mix = rng.uniform(0.0, 1.0)  # share of the error from rotation
-    xi = np.r_[mix * axis / np.linalg.norm(axis) * 0.05, (1 - mix) * direction / np.linalg.norm(direction)]
+    axis /= np.linalg.norm(axis)
+    if slide is None:
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        mix = rng.uniform(0.0, 1.0)  # share of the error from rotation
+    else:
+        direction = np.sign(rng.uniform(-1, 1)) * slide / np.linalg.norm(slide)
+        mix = rng.uniform(0.0, 0.1)
+    xi = np.r_[mix * axis * 0.05, (1 - mix) * direction]
     lo, hi = 0.0, 1.0
     while epsilon(points, np.eye(4), exp_se3(hi * xi)) < target_eps:
         hi *= 2.0
@@ -95,6 +110,8 @@ def _eps_target(k: int, rng: np.random.Generator) -> float:
     from fact.geometry import CLASS_BOUNDS_M
 
     bounds = (0.0, *CLASS_BOUNDS_M, CLASS4_MAX_EPS_M)
+    if k == len(CLASS_BOUNDS_M):  # the open class: log-uniform, metre-scale failures as often as 0.5 m ones
+        return float(np.exp(rng.uniform(np.log(bounds[k]), np.log(bounds[k + 1]))))
     return float(rng.uniform(bounds[k], bounds[k + 1]))
 
 
@@ -106,21 +123,27 @@ def _item(args: tuple) -> Sample | None:
     """Estimate, label and featurise one item (runs in a worker)."""
     import torch
 
+    from fact.odometry import ODOMETRY_DEFAULTS, crop_range
     from fact.pair import extract_pair_features
-    from fact.registration import icp_point_to_plane
+    from fact.registration import register
 
     torch.set_num_threads(1)
     key, i, j, source, seed = args
     cfg: BuildConfig = _SCENE["cfg"]
-    scans, gt, sensor = _SCENE["scans"], _SCENE["gt"], _SCENE["sensor"]
+    scans, gt, sensor, odo = _SCENE["scans"], _SCENE["gt"], _SCENE["sensor"], _SCENE["odometry"]
     rng = np.random.default_rng(seed)
     T_true = relative(gt[i], gt[j])
     src, tgt = scans[j].points, scans[i].points
-    if source == "icp":
-        noise = exp_se3(np.r_[rng.normal(size=3) * ICP_INIT_NOISE[0], rng.normal(size=3) * ICP_INIT_NOISE[1]])
-        T_est = icp_point_to_plane(src, tgt, T_true @ noise).T
+    if source == "odometry":
+        T_est = relative(odo[i], odo[j])  # the chained estimate, re-registered when the scans are not adjacent
+        if j - i > 1:
+            T_est = register(crop_range(src, sensor), crop_range(tgt, sensor), T_est, _SCENE["method"],
+                             **ODOMETRY_DEFAULTS.get(_SCENE["method"], {})).T  # fmt: skip
     elif source == "perturbed":
-        T_est = T_true @ perturbation_for_epsilon(src, _eps_target(int(rng.integers(5)), rng), rng)
+        slide = T_true[:3, :3].T @ T_true[:3, 3] if rng.uniform() < SLIDE_SHARE else None
+        if slide is not None and np.linalg.norm(slide) < 0.1:
+            slide = None  # no travel to slide along
+        T_est = T_true @ perturbation_for_epsilon(src, _eps_target(int(rng.integers(5)), rng), rng, slide)
     else:
         level = int(rng.integers(len(SYNTHETIC_LEVELS)))
         T_est = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)
@@ -134,9 +157,15 @@ def _item(args: tuple) -> Sample | None:
     return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
 
 
+def _odometry(scans, sensor, method: str, start: np.ndarray) -> np.ndarray:
+    from fact.odometry import estimate_odometry
+
+    return estimate_odometry(scans, sensor, method, start_pose=start, progress=False)[0]
+
+
 def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
     """(key, target, source, kind, seed) of every item of one scene."""
-    kinds = ("icp", "perturbed") if cfg.task == "pcr" else ("synthetic",)
+    kinds = ("odometry", "perturbed") if cfg.task == "pcr" else ("synthetic",)
     items = []
     for gap in cfg.gaps:
         for i in range(n_scans - gap):
@@ -164,8 +193,13 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
             if not items:
                 continue
             scene = simulate_scans(rec, progress=False)
-            _SCENE.update(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=get_sensor(rec.sensor),
-                          scene_id=rec.name)  # fmt: skip
+            sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
+            odo = None
+            if cfg.task == "pcr":  # in a child: OpenMP used in this process would hang the forked workers
+                with ctx.Pool(1) as pool:
+                    odo = pool.apply(_odometry, (list(scene.scans), sensor, method, scene.gt_poses[0]))
+            _SCENE.update(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
+                          odometry=odo, method=method)  # fmt: skip
             with ctx.Pool(cfg.workers) as pool:
                 bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
                 for it, sample in zip(items, pool.imap(_item, items, chunksize=2)):

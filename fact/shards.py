@@ -13,7 +13,7 @@ Shard format ``fact-shards/1``: one folder per dataset,
                              scene_id  (n,)      str      scene the pair comes from (the unit of the split)
                              sensor    (n,)      str      sensor model name
                              pair      (n, 2)    int64    (target, source) scan indices
-                             source    (n,)      str      'icp' | 'perturbed' | 'synthetic'
+                             source    (n,)      str      'odometry' | 'perturbed' | 'synthetic'
                              key       (n,)      str      unique item key (what done.txt lists)
     ROOT/done.txt          keys of finished items, one per line: those in written shards, and items the
                            builder skipped (``ShardWriter.skip``); a restarted build skips them all.
@@ -45,7 +45,7 @@ from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, SYNTHETIC_LEVELS
 
 FORMAT = "fact-shards/1"
 TASK_CLASSES = {"pcr": N_CLASSES, "synthetic": len(SYNTHETIC_LEVELS)}
-SOURCES = ("icp", "perturbed", "synthetic")
+SOURCES = ("odometry", "perturbed", "synthetic")
 STR_FIELDS = ("scene_id", "sensor", "source", "key")
 
 
@@ -150,7 +150,7 @@ class Sample:
     scene_id: str
     sensor: str
     pair: tuple[int, int]
-    source: Literal["icp", "perturbed", "synthetic"]
+    source: Literal["odometry", "perturbed", "synthetic"]
 
 
 class ShardWriter:

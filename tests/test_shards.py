@@ -33,7 +33,7 @@ def toy_samples(n=64, n_points=256, n_scenes=8, classes=(0, 1, 2, 3, 4), seed=0)
         features = rng.normal(size=(n_points, 8)).astype(np.float32)
         features[:, 0] += 2.0 * label
         yield Sample(
-            key=f"scene{i % n_scenes}:{i}-{i + 1}:icp",
+            key=f"scene{i % n_scenes}:{i}-{i + 1}:odometry",
             coords=(rng.normal(size=(n_points, 3)) * 10).astype(np.float32),
             features=features,
             eps=[0.01, 0.05, 0.2, 0.4, 1.0][label % 5],
@@ -41,7 +41,7 @@ def toy_samples(n=64, n_points=256, n_scenes=8, classes=(0, 1, 2, 3, 4), seed=0)
             scene_id=f"scene{i % n_scenes}",
             sensor="hdl64",
             pair=(i, i + 1),
-            source="icp",
+            source="odometry",
         )
 
 
@@ -104,10 +104,10 @@ def test_kill_between_shard_and_done_list(tmp_path):
     w = ShardWriter(tmp_path, toy_meta(16), shard_size=4)
     assert w.n_done == 8 and samples[7].key in w
     assert not any(w.append(s) for s in samples)
-    w.skip("sceneX:1-2:icp")
+    w.skip("sceneX:1-2:odometry")
     w.close()
     with ShardWriter(tmp_path, toy_meta(16)) as again:
-        assert "sceneX:1-2:icp" in again and again.n_done == 9
+        assert "sceneX:1-2:odometry" in again and again.n_done == 9
     assert len(FeatureDataset(tmp_path)) == 8
 
 

@@ -1,0 +1,49 @@
+"""Dataset items: perturbations hit their target epsilon, class targets stay in their class, a tiny build."""
+
+import numpy as np
+import pytest
+
+from fact.dataset import BuildConfig, _eps_target, build_dataset, perturbation_for_epsilon
+from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, epsilon, pcr_class
+from fact.shards import load_shard, read_meta, shard_files
+
+
+@pytest.mark.parametrize("target", [0.02, 0.2, 1.5, 8.0])
+def test_perturbation_hits_target_epsilon(target):
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-20, 20, size=(500, 3))
+    D = perturbation_for_epsilon(pts, target, rng)
+    assert epsilon(pts, np.eye(4), D) == pytest.approx(target, rel=1e-6)
+
+
+def test_slide_perturbation_moves_along_the_travel_direction():
+    rng = np.random.default_rng(2)
+    pts = rng.uniform(-20, 20, size=(500, 3))
+    travel = np.array([3.0, 0.4, 0.0])
+    D = perturbation_for_epsilon(pts, 2.0, rng, slide=travel)
+    t = D[:3, 3]
+    cos = abs(t @ travel) / (np.linalg.norm(t) * np.linalg.norm(travel))
+    assert cos > 0.99
+    assert epsilon(pts, np.eye(4), D) == pytest.approx(2.0, rel=1e-6)
+
+
+def test_class_targets_stay_inside_their_class():
+    rng = np.random.default_rng(3)
+    for k in range(N_CLASSES):
+        eps = np.array([_eps_target(k, rng) for _ in range(300)])
+        assert (pcr_class(eps) == k).all()
+    top = np.array([_eps_target(N_CLASSES - 1, rng) for _ in range(2000)])
+    assert top.min() >= CLASS_BOUNDS_M[-1] and top.max() <= 10.0
+    assert (top > 2.0).mean() > 0.3  # log-uniform: metre-scale failures are common
+
+
+def test_tiny_build_writes_odometry_and_perturbed_items(tmp_path):
+    cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1, 2), styles=("corridor",), sensors=("hdl32",),
+                      n_samples=128, workers=1)  # fmt: skip
+    hist = build_dataset(cfg, tmp_path / "shards", progress=False)
+    assert sum(hist["total"]) == 6  # 3 pairs x 2 kinds
+    assert sum(hist["odometry"]) == 3 and sum(hist["perturbed"]) == 3
+    z = load_shard(shard_files(tmp_path / "shards")[0])
+    assert z["coords"].shape[1:] == (256, 3) and z["features"].shape[1:] == (256, 8)
+    assert (pcr_class(z["eps"]) == z["label"]).all()
+    assert read_meta(tmp_path / "shards").task == "pcr"
