@@ -1,0 +1,474 @@
+"""The review model: one scene's edges, their scores and review status, the expert's actions, undo/redo.
+
+Plain Python, no drawing: the viser app calls it and redraws from it; tests drive it directly. One
+``Review`` is shared by every browser tab of a server; mutations hold a lock, and a proposal made on an
+edge that has changed since (another tab applied first) is refused with ``Conflict``.
+
+Semantics:
+- an edge's score is FACT's verdict on its measurement ``T`` (what ``fact predict`` scores);
+- the map is the pose graph solved from the active (not rejected) edges: re-chained when it has no
+  loop closures, optimised by gtsam Levenberg-Marquardt when it has, with every expert edge (fixed or
+  accepted) a hard constraint. Before any change the map is the scene's own poses;
+- edges whose pose-implied transform the last change moved are ``affected``; ``rescore_affected``
+  scores the pair as the map now places it (``map_prediction``), for the background thread;
+- an expert edge keeps its information matrix (it is a hard constraint: only its T matters);
+- every action goes to the journal before it returns; reopening replays it (no re-scoring, no
+  registration: the journal holds the results).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.geometry import invert, pcr_class, relative, rotation_angle
+from fact.predict import EdgePrediction, Predictor, summarise
+from fact.scene import Edge, Scene, load_scene
+from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
+
+Status = Literal["unreviewed", "accepted", "fixed", "rejected"]
+RegisterMethod = Literal["gicp", "icp_p2l"]
+BAD_CLASS = 3  # classes >= this are "flagged" (epsilon >= 0.25 m)
+MOVED_M = 0.01  # an implied transform moved by more than this (translation + 10 m x angle) is affected
+
+
+class Conflict(FactError):
+    """The edge changed after the proposal was made (another tab applied an edit first)."""
+
+
+@dataclass
+class EdgeState:
+    """What the review knows of one edge now."""
+
+    edge: Edge  # T is the current measurement
+    prediction: EdgePrediction | None  # score of edge.T
+    status: Status = "unreviewed"
+    revision: int = 0  # bumped by every change of this edge
+    map_prediction: EdgePrediction | None = None  # score of the pair as the current map places it
+
+    @property
+    def expert(self) -> bool:
+        return self.status in ("accepted", "fixed")
+
+    @property
+    def active(self) -> bool:
+        return self.status != "rejected"
+
+
+@dataclass
+class Proposal:
+    """A candidate new measurement for one edge, scored, not yet applied."""
+
+    index: int
+    action: Literal["snap", "reregister"]
+    T: np.ndarray
+    prediction: EdgePrediction | None
+    revision: int
+    features: object | None = None  # PairFeatures of the new estimate, for display
+    fitness_before: float | None = None
+    fitness_after: float | None = None
+    method: str = ""
+
+
+@dataclass
+class _Change:
+    """One undoable step: the states of the edges it touched, before and after."""
+
+    entry: Entry
+    before: dict[int, EdgeState]
+    after: dict[int, EdgeState] = field(default_factory=dict)
+
+
+def _moved(A: np.ndarray, B: np.ndarray) -> bool:
+    D = invert(A) @ B
+    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D)) > MOVED_M
+
+
+def read_predictions(path: Path, scene: Scene) -> list[EdgePrediction | None] | None:
+    """Predictions from predictions.json if they are for this scene's edges (else None, with a warning)."""
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        rows = doc["edges"]
+        if [(r.get("target"), r.get("source")) for r in rows] != [e.key for e in scene.edges]:
+            raise ValueError("its edges are not the scene's")
+    except (ValueError, KeyError, TypeError) as exc:
+        warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", stacklevel=2)
+        return None
+    return [summarise(r["probabilities"], e.target, e.source, e.kind) if "probabilities" in r else None
+            for r, e in zip(rows, scene.edges)]  # fmt: skip
+
+
+class Review:
+    """The review of one scene."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        predictions: list[EdgePrediction | None] | None = None,
+        *,
+        root: str | Path | None = None,
+        predictor: Predictor | None = None,
+    ):
+        self.scene = scene
+        self.root = Path(root) if root is not None else None
+        self.predictor = predictor
+        preds = predictions if predictions is not None else [None] * len(scene.edges)
+        if len(preds) != len(scene.edges):
+            raise FactError(f"{len(preds)} predictions for {len(scene.edges)} edges")
+        self.states = [EdgeState(replace(e, T=e.T.copy()), p) for e, p in zip(scene.edges, preds)]
+        self.original = [replace(s) for s in self.states]
+        self.index = {s.edge.key: k for k, s in enumerate(self.states)}
+        self.poses = np.array(scene.poses, dtype=np.float64)
+        self.affected: set[int] = set()
+        self.lock = threading.RLock()
+        self.listeners: list[Callable[[Review], None]] = []
+        self._done: list[_Change] = []
+        self._undone: list[_Change] = []
+        self._seq = 0
+        self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
+        if self.journal is not None:
+            self._replay(self.journal.read())
+
+    @classmethod
+    def open(cls, root: str | Path, predictor: Predictor | None = None) -> Review:
+        """A scene folder with its predictions.json (when it matches) and its journal replayed."""
+        root = Path(root)
+        scene = load_scene(root)
+        return cls(scene, read_predictions(root / "predictions.json", scene), root=root, predictor=predictor)
+
+    # ---- reading -------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.states)
+
+    @property
+    def has_loops(self) -> bool:
+        return any(s.edge.kind == "loop" and s.active for s in self.states)
+
+    @property
+    def unscored(self) -> list[int]:
+        return [k for k, s in enumerate(self.states) if s.prediction is None and s.active]
+
+    def priority(self, k: int) -> tuple[float, float]:
+        """Sort key, larger is worse: P(class >= 3), then the expected error."""
+        p = self.states[k].prediction
+        return (-1.0, -1.0) if p is None else (p.p_bad, p.expected_error_m)
+
+    def queue(
+        self,
+        *,
+        classes: set[int] | None = None,
+        min_confidence: float = 0.0,
+        kinds: set[str] | None = None,
+        reviewed: bool | None = None,
+    ) -> list[int]:
+        """Edge indices, worst first, through the filters (confidence = probability of the predicted class)."""
+        out = []
+        for k, s in enumerate(self.states):
+            p = s.prediction
+            if classes is not None and (p is None or p.predicted_class not in classes):
+                continue
+            if min_confidence > 0 and (p is None or max(p.probabilities) < min_confidence):
+                continue
+            if kinds is not None and s.edge.kind not in kinds:
+                continue
+            if reviewed is not None and (s.status != "unreviewed") != reviewed:
+                continue
+            out.append(k)
+        return sorted(out, key=self.priority, reverse=True)
+
+    def true_epsilon(self, k: int, T: np.ndarray | None = None) -> float | None:
+        """Ground-truth epsilon of edge k's measurement (or of T), when the scene has ground truth."""
+        if self.scene.gt_poses is None:
+            return None
+        return self.scene.true_epsilon(self.states[k].edge, T)
+
+    def implied(self, k: int) -> np.ndarray:
+        """T_i_j as the current map places the pair."""
+        e = self.states[k].edge
+        return relative(self.poses[e.target], self.poses[e.source])
+
+    @property
+    def can_undo(self) -> bool:
+        return bool(self._done)
+
+    @property
+    def can_redo(self) -> bool:
+        return bool(self._undone)
+
+    # ---- proposals -------------------------------------------------------------------------------
+    def _score(self, k: int, T: np.ndarray) -> tuple[EdgePrediction | None, object | None]:
+        if self.predictor is None:
+            return None, None
+        e = self.states[k].edge
+        try:
+            probs, feats = self.predictor.score_pair(self.scene.scans[e.target].points, self.scene.scans[e.source].points,
+                                                     T, self.scene.sensor)  # fmt: skip
+        except FactError:  # e.g. nothing co-visible: the proposal stays unscored
+            return None, None
+        return summarise(probs, e.target, e.source, e.kind), feats
+
+    def propose_snap(self, k: int, T: np.ndarray) -> Proposal:
+        """The expert's hand-placed T for edge k, re-scored by FACT."""
+        rev = self.states[k].revision
+        pred, feats = self._score(k, np.asarray(T, dtype=np.float64))
+        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats)
+
+    def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
+        """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
+        from fact.odometry import ODOMETRY_DEFAULTS, crop_range
+        from fact.registration import register
+
+        s = self.states[k]
+        rev = s.revision
+        init = s.edge.T if init is None else np.asarray(init, dtype=np.float64)
+        src = crop_range(self.scene.scans[s.edge.source].points, self.scene.sensor)
+        tgt = crop_range(self.scene.scans[s.edge.target].points, self.scene.sensor)
+        kw = ODOMETRY_DEFAULTS.get(method, {})
+        before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose
+        res = register(src, tgt, init, method, **kw)
+        pred, feats = self._score(k, res.T)
+        return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method)
+
+    # ---- actions ---------------------------------------------------------------------------------
+    def apply(self, proposal: Proposal, client: str = "") -> Entry:
+        """Make a proposal the edge's measurement (an expert edge from now on)."""
+        with self.lock:
+            k = proposal.index
+            self._check_revision(k, proposal.revision)
+            return self._commit(proposal.action, {k: (proposal.T, proposal.prediction, "fixed")}, client,
+                                note=proposal.method)  # fmt: skip
+
+    def accept(self, k: int, client: str = "", revision: int | None = None) -> Entry:
+        """Mark edge k correct as it is (reviewed; a hard constraint from now on)."""
+        with self.lock:
+            self._check_revision(k, revision)
+            s = self.states[k]
+            return self._commit("accept", {k: (s.edge.T, s.prediction, "accepted")}, client)
+
+    def reject(self, k: int, client: str = "", revision: int | None = None) -> Entry:
+        """Remove loop closure k from the graph."""
+        with self.lock:
+            s = self.states[k]
+            if s.edge.kind != "loop":
+                raise FactError(f"edge {s.edge.key} is odometry: only loop closures can be rejected")
+            self._check_revision(k, revision)
+            return self._commit("reject", {k: (s.edge.T, s.prediction, "rejected")}, client)
+
+    def fix_flagged(
+        self,
+        variant: Literal["gt", "reregister"] = "reregister",
+        *,
+        min_class: int = BAD_CLASS,
+        client: str = "",
+        progress: Callable[[int, int], None] | None = None,
+    ) -> Entry | None:
+        """The paper's demo in one undoable step: replace every unreviewed edge flagged >= min_class.
+
+        'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison);
+        'reregister' registers the pair again, by GICP after a coarse stage, from a motion-model guess
+        (the neighbouring odometry edge's T) for odometry edges and from the current T for loops.
+        """
+        from fact.odometry import COARSE, crop_range
+        from fact.registration import register
+
+        if variant == "gt" and self.scene.gt_poses is None:
+            raise FactError("the scene has no ground truth to fix edges with")
+        with self.lock:
+            todo = [k for k in self.queue(reviewed=False) if self.states[k].prediction is not None
+                    and self.states[k].prediction.predicted_class >= min_class and self.states[k].active]  # fmt: skip
+            changes = {}
+            for n, k in enumerate(todo):
+                e = self.states[k].edge
+                if variant == "gt":
+                    T = self.scene.gt_relative(e)
+                else:
+                    src = crop_range(self.scene.scans[e.source].points, self.scene.sensor)
+                    tgt = crop_range(self.scene.scans[e.target].points, self.scene.sensor)
+                    guess = self._motion_guess(k, set(todo)) if e.kind == "odometry" else e.T
+                    guess = register(src, tgt, guess, "gicp", **COARSE).T
+                    T = register(src, tgt, guess, "gicp").T
+                changes[k] = (T, self._score(k, T)[0], "fixed")
+                if progress is not None:
+                    progress(n + 1, len(todo))
+            if not changes:
+                return None
+            return self._commit("fix_flagged", changes, client, note=variant)
+
+    def _motion_guess(self, k: int, flagged: set[int]) -> np.ndarray:
+        """T of the nearest odometry edge before or after edge k that is not flagged (constant velocity)."""
+        e = self.states[k].edge
+        for d in range(1, len(self.states)):
+            for key in ((e.target - d, e.source - d), (e.target + d, e.source + d)):
+                j = self.index.get(key)
+                if j is not None and j not in flagged and self.states[j].edge.kind == "odometry":
+                    return self.states[j].edge.T
+        return e.T
+
+    def undo(self, client: str = "") -> Entry | None:
+        with self.lock:
+            if not self._done:
+                return None
+            change = self._done.pop()
+            self._restore(change.before)
+            self._undone.append(change)
+            return self._log(Entry(self._next_seq(), "undo", client=client))
+
+    def redo(self, client: str = "") -> Entry | None:
+        with self.lock:
+            if not self._undone:
+                return None
+            change = self._undone.pop()
+            self._restore(change.after)
+            self._done.append(change)
+            return self._log(Entry(self._next_seq(), "redo", client=client))
+
+    # ---- background re-scoring -------------------------------------------------------------------
+    def rescore_affected(self, progress: Callable[[int, int], None] | None = None) -> list[int]:
+        """Score each affected edge as the current map places it; returns the edges done."""
+        with self.lock:
+            todo = sorted(self.affected)
+            poses = self.poses.copy()
+        done = []
+        for n, k in enumerate(todo):
+            e = self.states[k].edge
+            pred = self._score(k, relative(poses[e.target], poses[e.source]))[0]
+            with self.lock:
+                if np.array_equal(poses, self.poses):  # the map did not change meanwhile
+                    self.states[k].map_prediction = pred
+                    self.affected.discard(k)
+                    done.append(k)
+            if progress is not None:
+                progress(n + 1, len(todo))
+        self._notify()
+        return done
+
+    def set_predictions(self, preds: list[EdgePrediction | None]) -> None:
+        """Scores of every edge's measurement (a whole-scene prediction); writes predictions.json."""
+        from fact.predict import predictions_json, write_predictions
+
+        with self.lock:
+            for s, p in zip(self.states, preds):
+                if s.status == "unreviewed":
+                    s.prediction = p
+        if self.root is not None and self.predictor is not None and not any(s.revision for s in self.states):
+            write_predictions(self.root / "predictions.json", predictions_json(self.predictor.name, preds, self.scene))
+        self._notify()
+
+    # ---- internals -------------------------------------------------------------------------------
+    def _check_revision(self, k: int, revision: int | None) -> None:
+        if revision is not None and self.states[k].revision != revision:
+            raise Conflict(f"edge {self.states[k].edge.key} was changed meanwhile (in another tab?); look again")
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq
+
+    def _commit(self, action: str, changes: dict, client: str, note: str = "") -> Entry:
+        before = {k: replace(self.states[k]) for k in changes}
+        after = {}
+        for k, (T, pred, status) in changes.items():
+            s = before[k]
+            after[k] = replace(s, edge=replace(s.edge, T=np.array(T, dtype=np.float64)), prediction=pred,
+                               status=status, revision=s.revision + 1)  # fmt: skip
+        keys = list(changes)
+        entry = Entry(
+            self._next_seq(), action, [self.states[k].edge.key for k in keys],
+            [matrix(before[k].edge.T) for k in keys], [matrix(after[k].edge.T) for k in keys],
+            [_probs(before[k].prediction) for k in keys], [_probs(after[k].prediction) for k in keys],
+            client=client, note=note,
+        )  # fmt: skip
+        self._log(entry)  # on disk before the state changes: a crash loses nothing applied
+        self._done.append(_Change(entry, before, after))
+        self._undone.clear()
+        self._restore(after)
+        return entry
+
+    def _log(self, entry: Entry) -> Entry:
+        if self.journal is not None and not self._replaying:
+            self.journal.append(entry)
+        return entry
+
+    _replaying = False
+
+    def _restore(self, states: dict[int, EdgeState]) -> None:
+        for k, s in states.items():
+            self.states[k] = replace(s, revision=max(s.revision, self.states[k].revision + 1))
+        self._recompute()
+        self._notify()
+
+    def _recompute(self) -> None:
+        """Solve the map from the active edges; mark the edges whose implied transform moved."""
+        from fact.posegraph import optimise_pose_graph, rechain
+
+        old = self.poses
+        if not self._done:
+            new = np.array(self.scene.poses, dtype=np.float64)
+        else:
+            active = [s.edge for s in self.states if s.active]
+            new = rechain(self.scene.poses, active)
+            if self.has_loops:
+                hard = {s.edge.key for s in self.states if s.expert}
+                new = optimise_pose_graph(new, active, fixed=(0,), hard_edges=hard)
+        self.poses = new
+        for k, s in enumerate(self.states):
+            e = s.edge
+            if _moved(relative(old[e.target], old[e.source]), relative(new[e.target], new[e.source])):
+                self.affected.add(k)
+                s.map_prediction = None
+
+    def _notify(self) -> None:
+        if self._replaying:
+            return
+        for fn in list(self.listeners):
+            fn(self)
+
+    def _replay(self, entries: list[Entry]) -> None:
+        """Re-apply a journal: every action's results come from the journal itself."""
+        self._replaying = True
+        try:
+            for n, en in enumerate(entries, 1):
+                self._seq = max(self._seq, en.seq)
+                if en.action == "undo":
+                    self.undo()
+                    continue
+                if en.action == "redo":
+                    self.redo()
+                    continue
+                changes = {}
+                for key, T, probs in zip(en.edges, en.T_after, en.scores_after):
+                    k = self.index.get(tuple(key))
+                    if k is None:
+                        raise FactError(f"journal entry {n} names edge {tuple(key)}, not in this scene",
+                                        self.journal.path if self.journal else None, n)  # fmt: skip
+                    e = self.states[k].edge
+                    pred = None if probs is None else summarise(probs, e.target, e.source, e.kind)
+                    status = {"accept": "accepted", "reject": "rejected"}.get(en.action, "fixed")
+                    changes[k] = (np.asarray(T, dtype=np.float64), pred, status)
+                self._commit(en.action, changes, en.client, en.note)
+                self._done[-1].entry = en
+        finally:
+            self._replaying = False
+        self._seq = max([self._seq, *(en.seq for en in entries)])
+        self.affected.clear()
+
+
+def _probs(p: EdgePrediction | None) -> list[float] | None:
+    return None if p is None else list(p.probabilities)
+
+
+def flagged(pred: EdgePrediction | None) -> bool:
+    return pred is not None and pred.predicted_class >= BAD_CLASS
+
+
+def true_class(eps: float | None) -> int | None:
+    return None if eps is None else int(pcr_class(eps))

@@ -1,0 +1,167 @@
+"""The review model: queue order, snap/accept/reject, undo/redo, propagation, conflicts, journal replay."""
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from fact.errors import FactError
+from fact.geometry import from_xyz_rpy, invert, relative
+from fact.predict import summarise
+from fact.scene import Edge, Scan, Scene, odometry_edges, save_scene
+from fact.sensors import HDL32E
+from factviz.journal import JOURNAL_NAME, Journal
+from factviz.review import Conflict, Proposal, Review
+
+BAD = 3  # index of the odometry edge made wrong
+
+
+def _scene(loop: bool = True) -> Scene:
+    rng = np.random.default_rng(0)
+    n = 8
+    scans = [Scan(rng.uniform(-10, 10, size=(300, 3)).astype(np.float32)) for _ in range(n)]
+    gt = np.stack([from_xyz_rpy(2.0 * k, 0.1 * k**1.5, 0, 0, 0, 0.05 * k) for k in range(n)])
+    edges = odometry_edges(gt)
+    edges[BAD].T = edges[BAD].T @ from_xyz_rpy(0.8, 0.0, 0, 0, 0, 0.02)  # a sliding failure
+    if loop:
+        edges.append(Edge(0, n - 1, relative(gt[0], gt[-1]), "loop"))
+    poses = np.empty_like(gt)
+    poses[0] = gt[0]
+    for e in edges[: n - 1]:
+        poses[e.source] = poses[e.target] @ e.T
+    return Scene(scans, poses, edges, HDL32E, gt_poses=gt, name="r")
+
+
+def _preds(scene: Scene):
+    out = []
+    for k, e in enumerate(scene.edges):
+        p = np.full(5, 0.02)
+        p[4 if k == BAD else (1 if k == 5 else 0)] = 0.92
+        out.append(summarise(p / p.sum(), e.target, e.source, e.kind))
+    return out
+
+
+def _snap(review: Review, k: int, T: np.ndarray) -> Proposal:
+    p = np.array([0.9, 0.04, 0.03, 0.02, 0.01])
+    e = review.states[k].edge
+    return Proposal(k, "snap", T, summarise(p, e.target, e.source, e.kind), review.states[k].revision)
+
+
+def test_queue_is_worst_first_and_filters():
+    r = Review(_scene(), _preds(_scene()))
+    q = r.queue()
+    assert q[0] == BAD and q[1] == 5 and len(q) == len(r)
+    assert r.queue(classes={4}) == [BAD]
+    assert r.queue(kinds={"loop"}) == [len(r) - 1]
+    assert r.queue(min_confidence=0.95) == []
+    r.accept(BAD)
+    assert BAD not in r.queue(reviewed=False) and r.queue(reviewed=True) == [BAD]
+
+
+def test_snap_rechains_an_odometry_only_graph_and_undo_restores():
+    scene = _scene(loop=False)
+    r = Review(scene, _preds(scene))
+    before = r.poses.copy()
+    r.apply(_snap(r, BAD, scene.gt_relative(scene.edges[BAD])))
+    assert np.allclose(r.poses, scene.gt_poses, atol=1e-9)  # the only bad edge fixed: the chain is the truth
+    assert r.states[BAD].status == "fixed" and r.states[BAD].prediction.predicted_class == 0
+    assert r.affected == {BAD}  # re-chained: the other pairs keep their relative placement
+    r.undo()
+    assert np.array_equal(r.poses, before) and r.states[BAD].status == "unreviewed"
+    r.redo()
+    assert np.allclose(r.poses, scene.gt_poses, atol=1e-9)
+
+
+def test_with_loops_the_graph_is_optimised_and_the_expert_edge_is_hard():
+    scene = _scene()
+    r = Review(scene, _preds(scene))
+    T_fix = scene.gt_relative(scene.edges[BAD])
+    r.apply(_snap(r, BAD, T_fix))
+    assert np.allclose(r.implied(BAD), T_fix, atol=1e-5)  # hard: the optimiser does not bend it
+    assert np.abs(r.poses[:, :3, 3] - scene.gt_poses[:, :3, 3]).max() < 1e-4  # consistent graph: the truth
+
+
+def test_optimisation_spreads_a_remaining_error_until_the_loop_is_rejected():
+    scene = _scene()
+    r = Review(scene, _preds(scene))
+    r.accept(0)  # any change triggers the solve: the loop pulls against the bad edge
+    moved = r.implied(BAD)
+    assert not np.allclose(moved, scene.edges[BAD].T, atol=1e-3)
+    r.reject(len(r) - 1)
+    assert np.allclose(r.poses, scene.poses, atol=1e-6)  # no loop: the chain again
+    with pytest.raises(FactError, match="only loop closures"):
+        r.reject(BAD)
+
+
+def test_a_stale_proposal_conflicts():
+    scene = _scene()
+    r = Review(scene, _preds(scene))
+    tab1 = _snap(r, BAD, scene.gt_relative(scene.edges[BAD]))
+    tab2 = _snap(r, BAD, np.eye(4))
+    r.apply(tab1, client="tab1")
+    with pytest.raises(Conflict):
+        r.apply(tab2, client="tab2")
+    r.undo()  # undo also changes the edge: a proposal made before it is stale too
+    with pytest.raises(Conflict):
+        r.apply(tab1)
+
+
+def test_journal_replay_resumes_exactly(tmp_path):
+    scene = _scene()
+    save_scene(scene, tmp_path / "s")
+    from fact.scene import load_scene
+
+    s = load_scene(tmp_path / "s")
+    r = Review(s, _preds(s), root=tmp_path / "s")
+    r.apply(_snap(r, BAD, s.gt_relative(s.edges[BAD])))
+    r.accept(2)
+    r.reject(len(r) - 1)
+    r.undo()
+    r.accept(6)  # clears the redo stack
+    lines = (tmp_path / "s" / JOURNAL_NAME).read_text().splitlines()
+    assert [json.loads(x)["action"] for x in lines] == ["snap", "accept", "reject", "undo", "accept"]
+    first = json.loads(lines[0])
+    assert first["edges"] == [[BAD, BAD + 1]] and np.allclose(first["T_before"][0], s.edges[BAD].T)
+    again = Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
+    assert [x.status for x in again.states] == [x.status for x in r.states]
+    assert np.array_equal(again.poses, r.poses)
+    assert not again.can_redo and again.can_undo
+    again.undo()
+    assert again.states[6].status == "unreviewed" and again.states[len(r) - 1].status == "unreviewed"
+
+
+def test_a_cut_last_journal_line_is_set_aside_and_a_bad_middle_line_is_an_error(tmp_path):
+    path = tmp_path / JOURNAL_NAME
+    j = Journal(path)
+    from factviz.journal import Entry
+
+    j.append(Entry(1, "accept", [(0, 1)], [None], [None], [None], [None]))
+    with open(path, "a") as f:
+        f.write('{"seq": 2, "action": "acc')
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        assert len(j.read()) == 1
+    assert "moved to" in str(w[0].message)
+    assert (tmp_path / (JOURNAL_NAME + ".torn")).read_text().startswith('{"seq": 2')
+    j.append(Entry(2, "accept", [(1, 2)], [None], [None], [None], [None]))
+    assert [e.seq for e in j.read()] == [1, 2]
+    path.write_text(path.read_text().replace('"seq":1', '"seq":1,,'))
+    with pytest.raises(FactError, match="unreadable journal entry"):
+        j.read()
+
+
+def test_fix_flagged_with_ground_truth_is_one_undoable_step():
+    scene = _scene(loop=False)
+    r = Review(scene, _preds(scene))
+    r.fix_flagged("gt")
+    assert r.states[BAD].status == "fixed" and np.allclose(r.poses, scene.gt_poses, atol=1e-9)
+    r.undo()
+    assert np.allclose(r.poses, scene.poses)
+
+
+def test_motion_guess_comes_from_a_good_neighbour():
+    scene = _scene(loop=False)
+    r = Review(scene, _preds(scene))
+    assert np.array_equal(r._motion_guess(BAD, {BAD}), r.states[BAD - 1].edge.T)
+    assert np.allclose(invert(r.states[BAD - 1].edge.T) @ r.states[BAD - 1].edge.T, np.eye(4))
