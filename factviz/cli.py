@@ -1,4 +1,4 @@
-"""The `factviz` command: open a scene in the browser viewer, or the embedded demo."""
+"""The `factviz` command: open a scene in the browser viewer, or the embedded demo; export a reviewed scene."""
 
 from __future__ import annotations
 
@@ -40,6 +40,25 @@ def demo(
     if (root / "predictions.json").exists():
         typer.echo(f"predictions: {root / 'predictions.json'}")
     typer.echo("the viewer is not built yet; until it is, `fact export` writes the map and poses")
+
+
+@app.command("export")
+def export_cmd(
+    scene_dir: Path = typer.Argument(..., help="scene folder (its corrections.jsonl is replayed)"),
+    out: Path | None = typer.Option(None, "--out", help="export folder, replaced whole (default SCENE/export)"),
+    voxel: float = typer.Option(0.2, "--voxel", help="voxel size of the merged map in metres (0 keeps every point)"),
+) -> None:
+    """Corrected map (PLY, PCD), poses (KITTI, TUM), graph (g2o) and the review report of a scene."""
+    import json
+
+    from factviz.report import export_review, headline
+    from factviz.review import Review
+
+    files = export_review(Review.open(scene_dir), out, voxel_m=voxel)
+    for name, path in files.items():
+        typer.echo(f"{name:>5}: {path}")
+    for line in headline(json.loads(files["json"].read_text())["summary"]):
+        typer.echo(line)
 
 
 def main() -> None:

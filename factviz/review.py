@@ -328,8 +328,8 @@ class Review:
             if not self._undone:
                 return None
             change = self._undone.pop()
-            self._restore(change.after)
             self._done.append(change)
+            self._restore(change.after)
             return self._log(Entry(self._next_seq(), "redo", client=client))
 
     # ---- background re-scoring -------------------------------------------------------------------
