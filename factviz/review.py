@@ -52,6 +52,7 @@ class EdgeState:
     prediction: EdgePrediction | None  # score of edge.T
     status: Status = "unreviewed"
     revision: int = 0  # bumped by every change of this edge
+    action: str = ""  # the journal action that last changed it (snap, reregister, fix_flagged, accept, reject)
     map_prediction: EdgePrediction | None = None  # score of the pair as the current map places it
 
     @property
@@ -92,10 +93,10 @@ def _moved(A: np.ndarray, B: np.ndarray) -> bool:
     return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D)) > MOVED_M
 
 
-def read_predictions(path: Path, scene: Scene) -> list[EdgePrediction | None] | None:
-    """Predictions from predictions.json if they are for this scene's edges (else None, with a warning)."""
+def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | None] | None, str]:
+    """Predictions and model name from predictions.json if it is for this scene's edges (else None, with a warning)."""
     if not path.is_file():
-        return None
+        return None, ""
     try:
         doc = json.loads(path.read_text())
         rows = doc["edges"]
@@ -103,9 +104,10 @@ def read_predictions(path: Path, scene: Scene) -> list[EdgePrediction | None] | 
             raise ValueError("its edges are not the scene's")
     except (ValueError, KeyError, TypeError) as exc:
         warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", stacklevel=2)
-        return None
-    return [summarise(r["probabilities"], e.target, e.source, e.kind) if "probabilities" in r else None
-            for r, e in zip(rows, scene.edges)]  # fmt: skip
+        return None, ""
+    preds = [summarise(r["probabilities"], e.target, e.source, e.kind) if "probabilities" in r else None
+             for r, e in zip(rows, scene.edges)]  # fmt: skip
+    return preds, str(doc.get("model", ""))
 
 
 class Review:
@@ -118,8 +120,10 @@ class Review:
         *,
         root: str | Path | None = None,
         predictor: Predictor | None = None,
+        model_name: str = "",
     ):
         self.scene = scene
+        self.model_name = model_name or (predictor.name if predictor is not None else "")
         self.root = Path(root) if root is not None else None
         self.predictor = predictor
         preds = predictions if predictions is not None else [None] * len(scene.edges)
@@ -144,7 +148,8 @@ class Review:
         """A scene folder with its predictions.json (when it matches) and its journal replayed."""
         root = Path(root)
         scene = load_scene(root)
-        return cls(scene, read_predictions(root / "predictions.json", scene), root=root, predictor=predictor)
+        preds, name = read_predictions(root / "predictions.json", scene)
+        return cls(scene, preds, root=root, predictor=predictor, model_name=name)
 
     # ---- reading -------------------------------------------------------------------------------
     def __len__(self) -> int:
@@ -357,9 +362,11 @@ class Review:
         from fact.predict import predictions_json, write_predictions
 
         with self.lock:
-            for s, p in zip(self.states, preds):
+            for k, (s, p) in enumerate(zip(self.states, preds)):
                 if s.status == "unreviewed":
                     s.prediction = p
+                if self.original[k].prediction is None:
+                    self.original[k].prediction = p
         if self.root is not None and self.predictor is not None and not any(s.revision for s in self.states):
             write_predictions(self.root / "predictions.json", predictions_json(self.predictor.name, preds, self.scene))
         self._notify()
@@ -379,7 +386,7 @@ class Review:
         for k, (T, pred, status) in changes.items():
             s = before[k]
             after[k] = replace(s, edge=replace(s.edge, T=np.array(T, dtype=np.float64)), prediction=pred,
-                               status=status, revision=s.revision + 1)  # fmt: skip
+                               status=status, revision=s.revision + 1, action=action)  # fmt: skip
         keys = list(changes)
         entry = Entry(
             self._next_seq(), action, [self.states[k].edge.key for k in keys],
