@@ -98,7 +98,8 @@ def _atomic_save(obj: Any, path: Path) -> None:
 
 
 def resolve_splits(config: TrainConfig) -> dict[str, list[str]]:
-    """Scenes per split: the explicit lists where given, else a seeded split of all scenes by fraction."""
+    """Scenes per split: the explicit lists where given (no train list: every other scene), else a seeded
+    split of all scenes by fraction."""
     if config.train_scenes is not None and config.val_scenes is not None:
         return {"train": config.train_scenes, "val": config.val_scenes, "test": config.test_scenes or []}
     scenes: set[str] = set()
@@ -106,6 +107,9 @@ def resolve_splits(config: TrainConfig) -> dict[str, list[str]]:
         for path in shard_files(root):
             with np.load(path, allow_pickle=False) as z:
                 scenes.update(z["scene_id"].tolist())
+    if config.val_scenes is not None:
+        held = set(config.val_scenes) | set(config.test_scenes or [])
+        return {"train": sorted(scenes - held), "val": config.val_scenes, "test": config.test_scenes or []}
     train, val, test = split_scenes(sorted(scenes), config.split_fractions, config.split_seed)
     return {"train": train, "val": val, "test": test}
 

@@ -144,3 +144,12 @@ def test_bad_model_overrides_and_empty_split(toy, tmp_path):
         train(toy_config(toy, tmp_path / "a", epochs=1, model_overrides={"wings": 2}))
     with pytest.raises(FactError, match="empty split"):
         train(toy_config(toy, tmp_path / "b", epochs=1, val_scenes=["nowhere"]))
+
+
+def test_explicit_held_out_scenes_leave_the_rest_for_training(toy, tmp_path):
+    from fact.train import resolve_splits
+
+    cfg = toy_config(toy, tmp_path / "run", train_scenes=None, val_scenes=["scene6"], test_scenes=["scene7"])
+    splits = resolve_splits(cfg)
+    assert splits["val"] == ["scene6"] and splits["test"] == ["scene7"]
+    assert "scene6" not in splits["train"] and "scene7" not in splits["train"] and len(splits["train"]) >= 6
