@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps
+.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps eval
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -45,6 +45,12 @@ test-slow: $(STAMP) browser-deps
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fact factviz tests
 	$(VENV)/bin/ruff format --check fact factviz tests
+
+# Held-out simulated scenes (scenes/eval/*.yaml and the demo), simulated once into the cache, scored by the
+# shipped model against their ground truth: eval/report.json and eval/confusion.png.
+EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) scenes/demo.yaml
+eval: $(STAMP)
+	$(VENV)/bin/fact eval $$(for r in $(EVAL_RECIPES); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done) --out eval
 
 clean-cache:
 	rm -rf $(CACHE)/scenes
