@@ -1,0 +1,15 @@
+# Held-out evaluation drive: sparse highway with an HDL-64E, point-to-plane ICP odometry.
+name: eval-highway-b
+seed: 22
+sensor: hdl64
+world:
+  style: highway
+  seed: 22
+  length_m: 700
+drive:
+  speed_mps: 14
+  n_scans: 60
+  scan_every: 4
+registration:
+  method: icp_p2l
+  loop_radius_m: 0
