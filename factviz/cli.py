@@ -1,4 +1,7 @@
-"""The `factviz` command: open a scene in the browser viewer, or the embedded demo; export a reviewed scene."""
+"""The `factviz` command: open a scene in the browser viewer, or the embedded demo; export a reviewed scene.
+
+``factviz SCENE [options]`` is short for ``factviz open SCENE [options]``.
+"""
 
 from __future__ import annotations
 
@@ -10,7 +13,10 @@ import typer
 from fact.cliutil import run_app
 
 app = typer.Typer(
-    add_completion=False, no_args_is_help=True, help="Review and fix a registered lidar map in the browser."
+    add_completion=False,
+    no_args_is_help=True,
+    help="Review and fix a registered lidar map in the browser: factviz SCENE (= factviz open SCENE), "
+    "factviz demo, factviz export SCENE.",
 )
 DEMO_RECIPE = Path(__file__).resolve().parent.parent / "scenes" / "demo.yaml"
 
@@ -20,9 +26,30 @@ def _group() -> None:
     """Review and fix a registered lidar map in the browser."""
 
 
+HOST = typer.Option("127.0.0.1", "--host", help="address to serve on")
+PORT = typer.Option(8080, "--port", help="port to serve on")
+MODEL = typer.Option("pcr", "--model", help="model name (shipped weights) or .pt file")
+
+
+@app.command("open")
+def open_cmd(
+    scene_dir: Path = typer.Argument(..., help="scene folder (its predictions.json and corrections.jsonl are used)"),
+    model: str = MODEL,
+    host: str = HOST,
+    port: int = PORT,
+) -> None:
+    """Open a scene folder in the browser viewer (scores its edges first when it has no predictions)."""
+    from factviz.app import serve
+
+    serve(scene_dir, model=model, host=host, port=port)
+
+
 @app.command()
 def demo(
     cache: Path | None = typer.Option(None, help="cache folder for simulated scenes (default ~/.cache/fact)"),
+    host: str = HOST,
+    port: int = PORT,
+    no_viewer: bool = typer.Option(False, "--no-viewer", help="prepare the demo scene and exit"),
 ) -> None:
     """Simulate the demo scene on first run (cached), then open it."""
     from fact.modelio import MODELS_DIR
@@ -39,7 +66,10 @@ def demo(
         write_predictions(root / "predictions.json", predictions_json("pcr", predict_scene(scene, predictor), scene))
     if (root / "predictions.json").exists():
         typer.echo(f"predictions: {root / 'predictions.json'}")
-    typer.echo("the viewer is not built yet; until it is, `fact export` writes the map and poses")
+    if not no_viewer:
+        from factviz.app import serve
+
+        serve(root, model="pcr", host=host, port=port)
 
 
 @app.command("export")
@@ -61,6 +91,9 @@ def export_cmd(
         typer.echo(line)
 
 
-def main() -> None:
-    """Entry point of the `factviz` command."""
-    sys.exit(run_app(app, "factviz"))
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the `factviz` command; a first argument that is no command is a scene for `open`."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and not argv[0].startswith("-") and argv[0] not in typer.main.get_command(app).commands:
+        argv.insert(0, "open")
+    sys.exit(run_app(app, "factviz", argv))

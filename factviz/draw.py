@@ -28,8 +28,8 @@ SELECTED_COLOR = np.array((30, 200, 255), np.uint8)
 
 # Colormaps as control points (0..1 -> RGB), interpolated linearly.
 _MAPS: dict[str, np.ndarray] = {
-    # viridis-like, for height
-    "height": np.array([(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)], float),
+    # slate blue to pale grey, for height: no hue of the class palette, so the coloured edges stand out
+    "height": np.array([(40, 50, 85), (75, 95, 140), (120, 140, 180), (170, 185, 210), (215, 222, 232)], float),
     # dark purple -> red -> yellow ("inferno"-like), for co-visibility and misalignment evidence
     "heat": np.array([(20, 12, 60), (120, 28, 109), (212, 72, 66), (250, 160, 30), (252, 255, 164)], float),
 }
@@ -181,3 +181,38 @@ def edge_instances(
     r = np.broadcast_to(np.asarray(radius, np.float64), (len(d),))
     scales = np.c_[r, r, np.maximum(length, 1e-6)]
     return q[:, [3, 0, 1, 2]].reshape(-1, 4), (p0 + p1) / 2.0, scales
+
+
+def covisibility_colours(n_points: int, kept: np.ndarray, covisible: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(n_points,3) colours of a scan by co-visibility score; points dropped or filtered out are grey."""
+    out = np.tile(FILTERED_COLOR, (n_points, 1))
+    idx = np.asarray(kept)[np.asarray(covisible, bool)]
+    out[idx] = colormap(np.asarray(score, np.float64)[np.asarray(covisible, bool)], 0.0, 1.0, "heat")
+    return out
+
+
+EVIDENCE = {"sinkhorn": "Sinkhorn divergence", "entropy": "joint − own entropy"}
+
+
+def evidence_values(features: np.ndarray, kind: str) -> np.ndarray:
+    """Per-sample misalignment evidence from the (2n,8) feature matrix; NaN where it is undefined."""
+    from fact.features import FEATURE_INDEX, SINKHORN_EMPTY
+
+    F = np.asarray(features, np.float64)
+    if kind == "sinkhorn":
+        v = F[:, FEATURE_INDEX["sinkhorn"]].copy()
+        v[v == SINKHORN_EMPTY] = np.nan
+        return v
+    if kind == "entropy":
+        return F[:, FEATURE_INDEX["entropy_joint"]] - F[:, FEATURE_INDEX["entropy_own"]]
+    raise ValueError(f"unknown evidence {kind!r}")
+
+
+def value_range(values: np.ndarray, q: float = 95.0) -> tuple[float, float]:
+    """Colormap range of finite values: from their minimum (at most 0) to their q-th percentile."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return 0.0, 1.0
+    lo, hi = min(0.0, float(v.min())), float(np.percentile(v, q))
+    return lo, hi if hi > lo else lo + 1e-6

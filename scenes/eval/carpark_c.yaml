@@ -1,4 +1,4 @@
-# Held-out evaluation drive: a car park lap with an HDL-32E, GICP odometry and loop closures.
+# Held-out evaluation drive: a car park lap with an HDL-32E, point-to-plane ICP odometry and loop closures.
 name: eval-carpark-c
 seed: 23
 sensor: hdl32
@@ -11,6 +11,6 @@ drive:
   n_scans: 60
   scan_every: 8
 registration:
-  method: gicp
+  method: icp_p2l
   loop_radius_m: 6
   loop_min_gap: 20

@@ -1,4 +1,4 @@
-# Held-out evaluation drive: sparse highway with an HDL-64E, point-to-plane ICP odometry.
+# Held-out evaluation drive: sparse highway with an HDL-64E, GICP odometry.
 name: eval-highway-b
 seed: 22
 sensor: hdl64
@@ -11,5 +11,5 @@ drive:
   n_scans: 60
   scan_every: 4
 registration:
-  method: icp_p2l
+  method: gicp
   loop_radius_m: 0
