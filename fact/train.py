@@ -29,7 +29,7 @@ from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
 from fact.losses import get_loss
 from fact.model import ModelConfig, PointTransformerNet, build_model, model_config
-from fact.modelio import save_model
+from fact.modelio import load_model, save_model
 from fact.seed import rng_state, seed_everything, seed_worker, set_rng_state
 from fact.shards import FeatureDataset, ShardMeta, collate, read_meta, shard_files, split_scenes
 
@@ -67,6 +67,7 @@ class TrainConfig(BaseModel):
     test_scenes: list[str] | None = None
     resume: bool = False
     progress: bool = True
+    init_from: Path | None = None  # start from these weights (a model file or shipped name; same network config)
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig:
@@ -302,7 +303,12 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         raise FactError(f"empty split: {len(train_ds)} training and {len(val_ds)} validation samples")
 
     model = build_model(mcfg).to(device)
-    if config.normalize_inputs:
+    if config.init_from is not None:
+        init = load_model(config.init_from, feature_names=list(meta.feature_names), task=meta.task)
+        if init.config.to_dict() != mcfg.to_dict():
+            raise FactError("init_from has another network configuration than this run", config.init_from)
+        model.load_state_dict(init.model.state_dict())
+    if config.normalize_inputs and config.init_from is None:  # a start from weights keeps their input stats
         model.set_input_stats(*(torch.from_numpy(a) for a in input_stats(train_ds, mcfg.coords_in_input)))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)

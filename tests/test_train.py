@@ -153,3 +153,16 @@ def test_explicit_held_out_scenes_leave_the_rest_for_training(toy, tmp_path):
     splits = resolve_splits(cfg)
     assert splits["val"] == ["scene6"] and splits["test"] == ["scene7"]
     assert "scene6" not in splits["train"] and "scene7" not in splits["train"] and len(splits["train"]) >= 6
+
+
+def test_init_from_starts_at_the_given_weights(toy, tmp_path):
+    train(toy_config(toy, tmp_path / "a", epochs=1))
+    first = load_model(tmp_path / "a" / "model.pt", feature_names=list(TOY_FEATURES), task="pcr").model
+    start = dict(first.named_parameters())
+    train(toy_config(toy, tmp_path / "b", epochs=1, lr=0.0, weight_decay=0.0, init_from=tmp_path / "a" / "model.pt"))
+    got = load_model(tmp_path / "b" / "model.pt", feature_names=list(TOY_FEATURES), task="pcr").model
+    assert all(torch.equal(start[k], p) for k, p in got.named_parameters())  # (batch-norm statistics still move)
+    assert torch.equal(first.input_mean, got.input_mean)
+    with pytest.raises(FactError, match="another network configuration"):
+        train(toy_config(toy, tmp_path / "c", epochs=1, model_overrides={**TINY, "transformer_dim": 8},
+                         init_from=tmp_path / "a" / "model.pt"))  # fmt: skip
