@@ -47,7 +47,9 @@ class BuildConfig:
     sensors: tuple[str, ...] = SENSORS
     seed: int = 0
     n_samples: int = 1024
-    sinkhorn_max_points: int | None = 64  # Sinkhorn cap per side: ~1.8x faster pairs; effect measured in fact/pair.py notes
+    sinkhorn_max_points: int | None = (
+        64  # Sinkhorn cap per side: ~1.8x faster pairs; effect measured in fact/pair.py notes
+    )
     workers: int = 2
 
     def feature_settings(self) -> dict:

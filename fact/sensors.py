@@ -33,7 +33,10 @@ class SensorModel:
         return np.linspace(self.elevation_min_rad, self.elevation_max_rad, self.beams)
 
     def to_dict(self) -> dict:
-        d = {k: (v if isinstance(v, str) else float(v) if isinstance(v, float) else int(v)) for k, v in asdict(self).items()}
+        d = {
+            k: (v if isinstance(v, str) else float(v) if isinstance(v, float) else int(v))
+            for k, v in asdict(self).items()
+        }
         d["vertical_resolution_rad"] = float(self.vertical_resolution_rad)
         return d
 

@@ -208,11 +208,11 @@ def evidence_values(features: np.ndarray, kind: str) -> np.ndarray:
     raise ValueError(f"unknown evidence {kind!r}")
 
 
-def value_range(values: np.ndarray, q: float = 95.0) -> tuple[float, float]:
-    """Colormap range of finite values: from their minimum (at most 0) to their q-th percentile."""
+def value_range(values: np.ndarray, q_lo: float = 5.0, q_hi: float = 90.0) -> tuple[float, float]:
+    """Colormap range of the finite values: their q_lo-th to q_hi-th percentile (skewed values still spread)."""
     v = np.asarray(values, np.float64)
     v = v[np.isfinite(v)]
     if len(v) == 0:
         return 0.0, 1.0
-    lo, hi = min(0.0, float(v.min())), float(np.percentile(v, q))
+    lo, hi = (float(x) for x in np.percentile(v, [q_lo, q_hi]))
     return lo, hi if hi > lo else lo + 1e-6

@@ -50,9 +50,7 @@ def write_g2o(path: str | Path, graph: G2OGraph) -> None:
         lines.append(" ".join(["VERTEX_SE3:QUAT", str(vid), *_pose_fields(graph.vertices[vid])]))
     for a, b, T, info in graph.edges:
         upper = rot_first_to_g2o(np.asarray(info, dtype=np.float64))[_IU]
-        lines.append(
-            " ".join(["EDGE_SE3:QUAT", str(a), str(b), *_pose_fields(T), *(repr(float(v)) for v in upper)])
-        )
+        lines.append(" ".join(["EDGE_SE3:QUAT", str(a), str(b), *_pose_fields(T), *(repr(float(v)) for v in upper)]))
     Path(path).write_text("\n".join(lines) + "\n")
 
 

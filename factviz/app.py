@@ -1,0 +1,244 @@
+"""The viser app: one server and one shared Review, a view per browser tab; it draws and forwards events only.
+
+Threads: viser runs callbacks in its pool; whole-scene predictions and re-scoring
+run in background threads; a redraw thread repaints every tab after each change of the Review
+(its listeners may fire from any thread, so the listener only wakes the redraw thread).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.predict import Predictor
+from factviz.overview import Overview, load_overview, share_voxels
+from factviz.review import Review
+
+START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
+
+
+def log(msg: str) -> None:
+    """One line on stderr, flushed (the browser test reads the timings from it)."""
+    print(f"factviz: {msg}", file=sys.stderr, flush=True)
+
+
+class LatestWorker:
+    """Runs jobs one at a time in its own thread; a job submitted while another waits replaces the waiting one."""
+
+    def __init__(self, app: ViewerApp, client=None, name: str = "factviz-worker"):
+        self.app, self.client, self.name = app, client, name
+        self._cond = threading.Condition()
+        self._next: Callable[[], None] | None = None
+        self._thread: threading.Thread | None = None
+
+    def submit(self, fn: Callable[[], None]) -> None:
+        with self._cond:
+            self._next = fn
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._loop, name=self.name, daemon=True)
+                self._thread.start()
+            self._cond.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while self._next is None:
+                    self._cond.wait()
+                fn, self._next = self._next, None
+            self.app.spawn(fn, name=self.name, client=self.client).join()
+
+
+def world_sample(overview: Overview, poses: np.ndarray, n: int = 200_000) -> np.ndarray:
+    """About n overview points in world coordinates (for colour ranges and framing)."""
+    step = max(1, sum(len(p) for p in overview.points) // n)
+    parts = [p[::step].astype(np.float64) @ T[:3, :3].T + T[:3, 3] for p, T in zip(overview.points, poses)]
+    return np.concatenate(parts) if parts else np.zeros((1, 3))
+
+
+def height_range(world: np.ndarray) -> tuple[float, float]:
+    """2nd and 98th percentile of world heights (the height colormap's range)."""
+    lo, hi = np.percentile(world[:, 2], [2, 98])
+    return float(lo), float(max(hi, lo + 1.0))
+
+
+class ViewerApp:
+    """The server, the shared review and the per-tab views."""
+
+    def __init__(
+        self,
+        review: Review,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        overview: Overview | None = None,
+    ):
+        import viser
+
+        from factviz.view import ClientView
+
+        self.review = review
+        if overview is None:
+            overview = share_voxels(load_overview(review.root, review.scene.scans), review.poses)
+        self.overview = overview
+        self.height_range = height_range(world_sample(self.overview, review.poses))
+        pos = review.poses[:, :3, 3]
+        self.edge_scale = float(np.clip(0.004 * np.ptp(pos[:, :2], axis=0).max(initial=0.0), 0.25, 1.5))
+        self.views: dict[int, ClientView] = {}
+        self.progress_state: tuple[str, float] | None = None
+        self.timings: dict[str, list[float]] = {}
+        self._dirty = threading.Event()
+        self._rescoring = threading.Lock()
+        self._views_lock = threading.Lock()
+        review.listeners.append(lambda _r: self._dirty.set())
+        self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
+        self._light_scene()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+        self._view_cls = ClientView
+        threading.Thread(target=self._redraw_loop, name="factviz-redraw", daemon=True).start()
+        if review.predictor is not None and review.unscored and len(review.unscored) == len(review):
+            self.spawn(self.predict_all, name="factviz-predict")
+
+    def map_box(self, poses: np.ndarray) -> np.ndarray:
+        """(2,3) corners of the box where most of the map lies (3rd to 97th percentile) with these poses."""
+        return np.percentile(world_sample(self.overview, poses, 50_000), [3, 97], axis=0)
+
+    def _light_scene(self) -> None:
+        """Plain light (no environment map, no shadows), so meshes keep the legend's class colours."""
+        sc = self.server.scene
+        sc.configure_default_lights(False, False)
+        sc.configure_environment_map(None)
+        sc.add_light_ambient("/light/ambient", intensity=1.4)
+        sc.add_light_directional("/light/sun", intensity=0.5, wxyz=(0.92, 0.2, 0.3, 0.0))
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
+    # ---- background work ---------------------------------------------------------------------------
+    def spawn(self, fn: Callable[[], None], *, name: str = "factviz-job", client=None) -> threading.Thread:
+        """Run fn in a daemon thread; a FactError becomes a notification (to ``client`` or every tab)."""
+
+        def run() -> None:
+            try:
+                fn()
+            except FactError as exc:
+                self.notify("Could not do that", str(exc), client=client, color="red")
+            except Exception as exc:  # a bug: keep the server up, show it, log the trace
+                log("".join(traceback.format_exception(exc)))
+                self.notify("Internal error", f"{type(exc).__name__}: {exc}", client=client, color="red")
+
+        t = threading.Thread(target=run, name=name, daemon=True)
+        t.start()
+        return t
+
+    def notify(self, title: str, body: str, *, client=None, color: str | None = None) -> None:
+        """A notification in one tab (``client``) or in all."""
+        targets = [client] if client is not None else [v.client for v in self.all_views()]
+        for c in targets:
+            c.add_notification(title, body, auto_close_seconds=8.0, color=color)
+
+    def record(self, what: str, seconds: float) -> None:
+        """Keep and log a measured time (startup, select, snap)."""
+        self.timings.setdefault(what, []).append(seconds)
+        log(f"time {what} {seconds:.3f} s")
+
+    def progress(self, label: str | None, done: int = 0, total: int = 1) -> None:
+        """Show (or with label None, hide) the shared progress bar in every tab."""
+        self.progress_state = None if label is None else (f"{label}: {done}/{total}", 100.0 * done / max(total, 1))
+        for v in self.all_views():
+            v.show_progress(self.progress_state)
+
+    def predict_all(self) -> None:
+        """Score every edge of the scene (the first open of a scene without predictions); shows progress."""
+        from fact.predict import predict_scene
+
+        t = time.perf_counter()
+        self.progress("Scoring edges", 0, len(self.review))
+        try:
+            preds = predict_scene(self.review.scene, self.review.predictor, progress=False,
+                                  callback=lambda d, n: self.progress("Scoring edges", d, n))  # fmt: skip
+            self.review.set_predictions(preds)
+        finally:
+            self.progress(None)
+        self.record("predict_scene", time.perf_counter() - t)
+
+    def request_rescore(self) -> None:
+        """Re-score the affected edges in the background (one run at a time; it loops until none is left)."""
+
+        def run() -> None:
+            if not self._rescoring.acquire(blocking=False):
+                return
+            try:
+                while self.review.affected and self.review.predictor is not None:
+                    if not self.review.rescore_affected(lambda d, n: self.progress("Re-scoring affected edges", d, n)):
+                        break
+            finally:
+                self._rescoring.release()
+                self.progress(None)
+
+        self.spawn(run, name="factviz-rescore")
+
+    # ---- tabs ----------------------------------------------------------------------------------------
+    def all_views(self) -> list:
+        with self._views_lock:
+            return list(self.views.values())
+
+    def _connect(self, client) -> None:
+        t = time.perf_counter()
+        view = self._view_cls(self, client)
+        with self._views_lock:
+            self.views[client.client_id] = view
+        client.flush()
+        self.record("client_map_drawn", time.perf_counter() - t)
+        if len(self.timings["client_map_drawn"]) == 1:
+            self.record("startup_to_map_sent", time.perf_counter() - START)
+
+    def _disconnect(self, client) -> None:
+        with self._views_lock:
+            view = self.views.pop(client.client_id, None)
+        if view is not None:
+            view.closed = True
+
+    def _redraw_loop(self) -> None:
+        while True:
+            self._dirty.wait()
+            time.sleep(0.05)  # gather a burst of changes into one repaint
+            self._dirty.clear()
+            for v in self.all_views():
+                try:
+                    v.refresh()
+                except Exception as exc:  # a tab that went away mid-repaint, or a bug: keep repainting the others
+                    log(f"redraw failed: {type(exc).__name__}: {exc}")
+
+    def wait(self) -> None:
+        """Serve until interrupted."""
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            log("stopped")
+        finally:
+            self.server.stop()
+
+
+def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port: int = 8080,
+          block: bool = True) -> ViewerApp:  # fmt: skip
+    """Open a scene folder in the viewer and serve it (until Ctrl-C when ``block``)."""
+    t = time.perf_counter()
+    review = Review.open(root, Predictor(model, threads=1))  # one torch thread: 2 cores thrash with 2
+    app = ViewerApp(review, host=host, port=port)
+    n_bad = sum(1 for s in review.states if s.prediction is not None and s.prediction.predicted_class >= 3)
+    log(f"{review.scene.name}: {len(review.scene)} scans, {len(review)} edges, {len(review.unscored)} unscored, "
+        f"{n_bad} flagged; ready in {time.perf_counter() - t:.1f} s")  # fmt: skip
+    log(f"open {app.url} in a browser")
+    if block:
+        app.wait()
+    return app

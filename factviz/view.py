@@ -1,0 +1,351 @@
+"""One browser tab: the map, the clickable edges, the filters, the review queue and history; owns its panels.
+
+Per-tab state is only the selection, the filters, the colouring and the proposal in progress (in the
+pair panel); everything else is read from the shared Review at each repaint.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from fact.geometry import N_CLASSES, class_label
+from fact.predict import EdgePrediction
+from factviz.draw import (
+    REJECTED_COLOR,
+    SELECTED_COLOR,
+    batched_wxyz_position,
+    class_color,
+    colormap,
+    cylinder_mesh,
+    edge_instances,
+    legend_html,
+    scan_colors,
+    world_heights,
+)
+
+MAP_COLOURS = ("height", "scan", "class of incoming edge")
+REVIEWED = {"all": None, "unreviewed": False, "reviewed": True}
+EDGE_RADIUS = {"odometry": 1.0, "loop": 0.7, "rejected": 0.4}  # x the scene's edge scale
+INSPECT_SCALE = 0.12  # thinner edges while a pair is open
+POINT_SIZE_M = 0.18
+AXES_RADIUS_M = 0.05
+NO_CHOICE = "(choose an edge)"
+EDGE_MATERIAL = "standard"
+
+
+def queue_label(rank: int, k: int, review) -> str:
+    """One line of the queue: rank, edge, kind, class, P(>=I3), entropy, status."""
+    s = review.states[k]
+    p = s.prediction
+    score = "unscored" if p is None else f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}"
+    status = "" if s.status == "unreviewed" else f" [{s.status}]"
+    return f"{rank + 1}. {s.edge.target}→{s.edge.source} {s.edge.kind} {score}{status}"
+
+
+class ClientView:
+    """What one tab sees and does."""
+
+    def __init__(self, app, client):
+        from factviz.export_panel import ExportPanel
+        from factviz.pairview import PairPanel
+
+        self.app, self.client, self.review = app, client, app.review
+        self.cid = f"tab-{client.client_id}"
+        self.closed = False
+        self.lock = threading.RLock()  # repaints (redraw thread) and events (viser's pool) take turns
+        self.selected: int | None = None
+        self.visible_edges: list[int] = []
+        self.queue: list[int] = []
+        scene = self.review.scene
+        self.incoming = {s.edge.source: k for k, s in enumerate(self.review.states)
+                         if s.edge.kind == "odometry" and s.edge.source == s.edge.target + 1}  # fmt: skip
+        self.palette = scan_colors(len(scene))
+        self._scan_keys: list[tuple | None] = [None] * len(scene)
+        self._scan_poses = np.full((len(scene), 4, 4), np.nan)
+        client.gui.configure_theme(control_width="large", show_share_button=False)
+        client.gui.main_panel.dock_right()
+        with client.atomic():
+            self._build_header()
+            self.pair = PairPanel(self)
+            self._build_map_gui()
+            self.export = ExportPanel(self)
+            self._build_legend()
+            self._draw_map()
+            self._frame_map()
+        self._hotkeys()
+
+    # ---- GUI ---------------------------------------------------------------------------------------
+    def _build_header(self) -> None:
+        gui, r = self.client.gui, self.review
+        gt = "with ground truth" if r.scene.gt_poses is not None else "no ground truth"
+        gui.add_markdown(f"**FACT review** · `{r.scene.name}` · {len(r.scene)} scans · {len(r)} edges · {gt}")
+        self.progress_md = gui.add_markdown("", visible=False)
+        self.progress_bar = gui.add_progress_bar(0.0, animated=True, visible=False)
+        with gui.add_folder("Review queue"):
+            self.queue_md = gui.add_markdown("")
+            self.queue_dd = gui.add_dropdown("Edge", (NO_CHOICE,), initial_value=NO_CHOICE)
+            self.queue_dd.on_update(self._queue_chosen)
+            self.prev_btn = gui.add_button("Previous edge", hint="hotkey P", icon="arrow-left")
+            self.next_btn = gui.add_button("Next edge", hint="hotkey N", icon="arrow-right")
+            self.prev_btn.on_click(lambda e: self.step(-1))
+            self.next_btn.on_click(lambda e: self.step(+1))
+            self.undo_btn = gui.add_button("Undo", hint="Ctrl+Z", icon="arrow-back-up", disabled=True)
+            self.redo_btn = gui.add_button("Redo", hint="Ctrl+Shift+Z", icon="arrow-forward-up", disabled=True)
+            self.undo_btn.on_click(lambda e: self.history("undo"))
+            self.redo_btn.on_click(lambda e: self.history("redo"))
+        self.show_progress(self.app.progress_state)
+
+    def _build_map_gui(self) -> None:
+        gui = self.client.gui
+        with gui.add_folder("Map and filters", expand_by_default=False):
+            self.frame_btn = gui.add_button("View whole map", icon="zoom-out-area", hint="hotkey M")
+            self.frame_btn.on_click(lambda e: self._frame_map())
+            self.colour_dd = gui.add_dropdown("Colour scans by", MAP_COLOURS, initial_value=MAP_COLOURS[0])
+            self.show_axes = gui.add_checkbox("Sensor poses", True)
+            self.map_with_pair = gui.add_checkbox("Map while inspecting", False, hint="show the map around a pair")
+            self.show_opened = gui.add_checkbox("Map as opened (before)", False, hint="poses before any fix")
+            gui.add_markdown("**Edges shown and queued**")
+            self.class_boxes = [gui.add_checkbox(class_label(k), True) for k in range(N_CLASSES)]
+            self.min_conf = gui.add_slider("Min confidence", 0.0, 1.0, 0.05, 0.0)
+            self.kind_boxes = {kind: gui.add_checkbox(kind, True) for kind in ("odometry", "loop")}
+            self.reviewed_dd = gui.add_dropdown("Reviewed", tuple(REVIEWED), initial_value="all")
+        for h in (self.colour_dd, self.show_axes, self.map_with_pair, self.show_opened, self.min_conf,
+                  self.reviewed_dd, *self.class_boxes, *self.kind_boxes.values()):  # fmt: skip
+            h.on_update(lambda e: self.refresh() if e.client is not None else None)
+
+    def _build_legend(self) -> None:
+        panel = self.client.gui.add_panel()
+        with panel.add_tab("Legend"):
+            self.client.gui.add_html(legend_html())
+            self.colorbar = self.client.gui.add_html("", visible=False)
+            self.grid_md = self.client.gui.add_markdown("")
+        panel.float(x=12, y=-12, width=290)
+
+    def _hotkeys(self) -> None:
+        gui = self.client.gui
+        for label, key, mod, fn in (("Next edge", "N", None, lambda: self.step(+1)),
+                                    ("Previous edge", "P", None, lambda: self.step(-1)),
+                                    ("Accept edge", "A", None, lambda: self.pair.accept()),
+                                    ("Close pair", "escape", None, lambda: self.select(None)),
+                                    ("View whole map", "M", None, self._frame_map),
+                                    ("Undo", "Z", "cmd/ctrl", lambda: self.history("undo")),
+                                    ("Redo", "Z", "cmd/ctrl+shift", lambda: self.history("redo"))):  # fmt: skip
+            gui.add_command(label, hotkey=key, modifier=mod).on_trigger(lambda e, fn=fn: fn())
+
+    def show_progress(self, state: tuple[str, float] | None) -> None:
+        """The shared progress bar (hidden when nothing runs)."""
+        self.progress_md.visible = self.progress_bar.visible = state is not None
+        if state is not None:
+            self.progress_md.content = state[0]
+            self.progress_bar.value = float(min(max(state[1], 0.0), 100.0))
+
+    # ---- map ---------------------------------------------------------------------------------------
+    def map_poses(self) -> np.ndarray:
+        return np.asarray(self.review.scene.poses if self.show_opened.value else self.review.poses)
+
+    def _scan_colours(self, k: int, T: np.ndarray) -> tuple[tuple, np.ndarray | None]:
+        """(key, colours) of scan k; colours only computed when the key changed."""
+        mode = self.colour_dd.value
+        pts = self.app.overview.points[k]
+        if mode == "height":
+            key = (mode, T.tobytes())
+            make = lambda: colormap(world_heights(pts, T), *self.app.height_range, "height")  # noqa: E731
+        elif mode == "scan":
+            key = (mode,)
+            make = lambda: np.tile(self.palette[k], (len(pts), 1))  # noqa: E731
+        else:
+            e = self.incoming.get(k)
+            p = None if e is None else self.review.states[e].prediction
+            c = None if p is None else p.predicted_class
+            key = (mode, c)
+            make = lambda: np.tile(class_color(c), (len(pts), 1))  # noqa: E731
+        return key, (make() if key != self._scan_keys[k] else None)
+
+    def _draw_map(self) -> None:
+        sc, poses = self.client.scene, self.map_poses()
+        wx, pos = batched_wxyz_position(poses)
+        self.scans = []
+        for k, pts in enumerate(self.app.overview.points):
+            key, colours = self._scan_colours(k, poses[k])
+            self._scan_keys[k] = key
+            self.scans.append(sc.add_point_cloud(f"/map/scan_{k:04d}", pts, colours, point_size=POINT_SIZE_M,
+                                                 precision="float32", point_shading="flat", wxyz=wx[k], position=pos[k]))  # fmt: skip
+        self._scan_poses = poses.copy()
+        self.axes = sc.add_batched_axes("/map/poses", wx, pos, axes_length=0.8, axes_radius=AXES_RADIUS_M)
+        lo, hi = self.app.map_box(poses)
+        size = float(np.ceil((max(hi[:2] - lo[:2]) + 20.0) / 50.0) * 50.0)
+        ground = float(self.app.height_range[0])
+        self.grid = sc.add_grid("/map/grid", size, size, cell_size=10.0, section_size=50.0, position=(
+            float(lo[0] + hi[0]) / 2, float(lo[1] + hi[1]) / 2, ground), cell_color=(215, 215, 215),
+            section_color=(160, 160, 160), shadow_opacity=0.0, fade_distance=4.0 * size)  # fmt: skip
+        self.grid_md.content = f"Grid: {size:.0f} m square, 10 m cells, 50 m sections"
+        v, f = cylinder_mesh()
+        wxyz, p, s, colours = self._edge_geometry(poses)
+        self.edges = sc.add_batched_meshes_simple("/map/edges", v, f, wxyz, p, batched_scales=s, batched_colors=colours,
+                                                  lod="off", cast_shadow=False, receive_shadow=False,
+                                                  material=EDGE_MATERIAL)  # fmt: skip
+        self.edges.on_click(self._edge_clicked)
+        self.highlight = sc.add_batched_meshes_simple("/map/selected", v, f, np.array([[1.0, 0, 0, 0]]), np.zeros((1, 3)),
+                                                      batched_colors=SELECTED_COLOR, opacity=0.55, lod="off",
+                                                      cast_shadow=False, receive_shadow=False, visible=False)  # fmt: skip
+        self._update_queue()
+
+    def _frame_map(self) -> None:
+        """Camera across the long side of the map, looking down obliquely, the whole map in view."""
+        lo, hi = self.app.map_box(self.map_poses())
+        centre = (lo + hi) / 2
+        centre[2] = self.app.height_range[0]
+        corners = np.array([[x, y] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])]) - centre[:2]
+        pos = self.map_poses()[:, :2, 3] - centre[:2]
+        major = np.linalg.svd(pos, full_matrices=False)[2][0] if len(pos) > 2 else np.array([1.0, 0.0])
+        length = float(np.ptp(corners @ major)) + 10.0
+        side = np.array([major[1], -major[0]])  # look across the long axis, so it lies across the screen
+        self.client.camera.far = 20.0 * length
+        self._look(centre, centre + np.r_[side * 0.32 * length, 0.55 * length])
+
+    def _look(self, at: np.ndarray, eye: np.ndarray) -> None:
+        self.client.camera.position = eye  # moves look_at along: set it after
+        self.client.camera.look_at = at
+
+    def frame(self, points: np.ndarray, distance: float) -> None:
+        """Camera looking at the centre of world points from an oblique view at the given distance."""
+        centre = np.asarray(points, np.float64).reshape(-1, 3).mean(0)
+        self._look(centre, centre + np.array([-0.35, -0.6, 0.72]) * distance)
+
+    def _filters(self) -> dict:
+        classes = {k for k, cb in enumerate(self.class_boxes) if cb.value}
+        kinds = {kind for kind, cb in self.kind_boxes.items() if cb.value}
+        return {"classes": None if len(classes) == N_CLASSES else classes, "min_confidence": float(self.min_conf.value),
+                "kinds": None if len(kinds) == len(self.kind_boxes) else kinds,
+                "reviewed": REVIEWED[self.reviewed_dd.value]}  # fmt: skip
+
+    def _edge_geometry(self, poses: np.ndarray):
+        """Instances (wxyz, position, scale, colour) of the edges through the filters; sets the queue."""
+        states = list(self.review.states)
+        self.queue = self.review.queue(**self._filters())
+        self.visible_edges = list(self.queue)
+        ks = self.visible_edges or [0]  # a batch needs one instance: a vanishing one when the filters hide all
+        pos = poses[:, :3, 3]
+        starts = pos[[states[k].edge.target for k in ks]]
+        ends = pos[[states[k].edge.source for k in ks]]
+        scale = self.app.edge_scale * (INSPECT_SCALE if self.selected is not None else 1.0)
+        radius = scale * np.array(
+            [EDGE_RADIUS["rejected" if not states[k].active else states[k].edge.kind] for k in ks]
+        )
+        radius = np.maximum(radius, 2.5 * AXES_RADIUS_M)  # the poses' red x axes stay inside the tubes
+        colours = np.array([REJECTED_COLOR if not states[k].active else class_color(_cls(states[k].prediction))
+                            for k in ks], np.uint8)  # fmt: skip
+        wxyz, p, s = edge_instances(starts, ends, radius)
+        if not self.visible_edges:
+            s = np.full_like(s, 1e-6)
+        return wxyz, p, s, colours
+
+    def refresh(self) -> None:
+        """Repaint from the shared Review: poses, colours, edges, queue, history buttons, the pair panel."""
+        if self.closed:
+            return
+        with self.lock, self.client.atomic():
+            poses = self.map_poses()
+            inspecting = self.selected is not None and not self.map_with_pair.value
+            for k, node in enumerate(self.scans):
+                if not np.array_equal(poses[k], self._scan_poses[k]):
+                    node.wxyz, node.position = batched_wxyz_position(poses[k])[0][0], poses[k][:3, 3]
+                key, colours = self._scan_colours(k, poses[k])
+                if colours is not None:
+                    node.colors, self._scan_keys[k] = colours, key
+                node.visible = not inspecting
+            self._scan_poses = poses.copy()
+            wx, pos = batched_wxyz_position(poses)
+            self.axes.batched_wxyzs, self.axes.batched_positions = wx, pos
+            self.axes.visible = bool(self.show_axes.value)
+            self._update_edges(poses)
+            self._update_queue()
+            self.undo_btn.disabled, self.redo_btn.disabled = not self.review.can_undo, not self.review.can_redo
+            self.pair.refresh()
+            self.export.refresh()
+
+    def _update_edges(self, poses: np.ndarray) -> None:
+        """Edge tubes through the filters (the queue is refreshed with them), and the selected edge's halo."""
+        wxyz, p, s, colours = self._edge_geometry(poses)
+        self.edges.batched_wxyzs, self.edges.batched_positions = wxyz, p
+        self.edges.batched_scales, self.edges.batched_colors = s, colours
+        if self.selected is None:
+            self.highlight.visible = False
+            return
+        e = self.review.states[self.selected].edge
+        wxyz, p, s = edge_instances(poses[e.target, :3, 3], poses[e.source, :3, 3], 0.6)
+        self.highlight.batched_wxyzs, self.highlight.batched_positions, self.highlight.batched_scales = wxyz, p, s
+        self.highlight.visible = True
+
+    def _update_queue(self) -> None:
+        r, q = self.review, self.queue
+        labels = [queue_label(n, k, r) for n, k in enumerate(q)]
+        self._label_edge = dict(zip(labels, q))
+        current = next((lab for lab, k in self._label_edge.items() if k == self.selected), NO_CHOICE)
+        self.queue_dd.options = (NO_CHOICE, *labels)
+        self.queue_dd.value = current
+        flagged = sum(1 for k in q if (p := r.states[k].prediction) is not None and p.predicted_class >= 3)
+        rows = [f"| {n + 1} | {r.states[k].edge.target}→{r.states[k].edge.source} | {r.states[k].edge.kind} | "
+                f"{_cell(r.states[k].prediction)} | {r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
+        self.queue_md.content = (
+            f"{len(q)} edges through the filters, {flagged} flagged (I3–I4), worst first\n\n"
+            "| # | edge | kind | class · P(≥I3) · H | status |\n|---|---|---|---|---|\n" + "\n".join(rows)
+        )
+
+    # ---- events ------------------------------------------------------------------------------------
+    def _edge_clicked(self, event) -> None:
+        i = event.instance_index
+        if i is not None and 0 <= i < len(self.visible_edges):
+            self.select(self.visible_edges[i])
+
+    def _queue_chosen(self, event) -> None:
+        if event.client is None:  # our own assignment
+            return
+        k = self._label_edge.get(self.queue_dd.value)
+        if k is not None and k != self.selected:
+            self.select(k)
+
+    def step(self, d: int) -> None:
+        """Select the next (d=+1) or previous (d=-1) edge of the queue."""
+        if not self.queue:
+            return
+        if self.selected in self.queue:
+            n = (self.queue.index(self.selected) + d) % len(self.queue)
+        else:
+            n = 0 if d > 0 else len(self.queue) - 1
+        self.select(self.queue[n])
+
+    def select(self, k: int | None) -> None:
+        """Open edge k in the pair panel (None closes it)."""
+        t = time.perf_counter()
+        with self.lock, self.client.atomic():
+            self.selected = k
+            self.pair.open(k)
+            poses = self.map_poses()
+            inspecting = k is not None and not self.map_with_pair.value
+            for node in self.scans:
+                node.visible = not inspecting
+            self._update_edges(poses)
+            self._update_queue()
+        self.client.flush()
+        if k is not None:
+            self.app.record("select_to_pair_shown", time.perf_counter() - t)
+
+    def history(self, what: str) -> None:
+        """Undo or redo (shared by every tab), then re-score what moved."""
+        entry = self.review.undo(client=self.cid) if what == "undo" else self.review.redo(client=self.cid)
+        if entry is None:
+            self.client.add_notification(f"Nothing to {what}", "", auto_close_seconds=3.0)
+            return
+        self.app.request_rescore()
+
+
+def _cls(p: EdgePrediction | None) -> int | None:
+    return None if p is None else p.predicted_class
+
+
+def _cell(p: EdgePrediction | None) -> str:
+    return "unscored" if p is None else f"I{p.predicted_class} · {p.p_bad:.2f} · {p.entropy:.2f}"

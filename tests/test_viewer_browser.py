@@ -1,0 +1,348 @@
+"""End to end in a real browser: `factviz SCENE` on a small simulated scene, driven by Debian's chromium.
+
+The scene has no predictions, so the app scores it first (the progress path). The test picks an edge
+from the review queue, colours it by co-visibility and by evidence, nudges it with the snap fields,
+re-registers and applies, undoes by hotkey and redoes by button, has a second tab accept the edge (the
+first tab's proposal is dropped), selects an edge by clicking it in 3-D, exports, downloads, and checks
+the files and the journal. A second test opens a copy of the cached demo scene (180 scans; skipped when
+it is not cached), inspects its worst edge, snaps it to the ground truth in the fields and runs the
+paper's fix-every-flagged-edge demo. Screenshots go to tests/artifacts/, the docs' three (viewer_map,
+viewer_pair_covisibility, viewer_snap_gizmo) to docs/ (from the demo, else from the tiny scene); the
+times the server and the browser measure go to tests/artifacts/timings_*.json (benchmark numbers, not
+asserted). Needs Debian's chromium and chromium-driver (apt-get) and playwright (pip), never a
+downloaded browser.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parent.parent
+ARTIFACTS = REPO / "tests" / "artifacts"
+DOCS = REPO / "docs"
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--headless=new", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+        "--ignore-gpu-blocklist"]  # fmt: skip
+DEMO = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact")) / "scenes"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Server:
+    """`factviz SCENE --port P` in a subprocess; its stderr (with the measured times) in a log file."""
+
+    def __init__(self, scene: Path, log: Path):
+        self.port = _free_port()
+        self.log = log
+        self.t0 = time.perf_counter()
+        self._log_file = open(log, "w")  # noqa: SIM115 (closed in stop)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", "from factviz.cli import main; main()", str(scene), "--port", str(self.port)],
+            stdout=subprocess.DEVNULL, stderr=self._log_file, cwd=REPO,
+        )  # fmt: skip
+        self.url = f"http://127.0.0.1:{self.port}"
+        deadline = time.time() + 120
+        while "open http" not in log.read_text():
+            assert self.proc.poll() is None, log.read_text()
+            assert time.time() < deadline, "factviz did not start"
+            time.sleep(0.2)
+
+    def times(self) -> dict[str, list[float]]:
+        out: dict[str, list[float]] = {}
+        for name, value in re.findall(r"factviz: time (\S+) ([0-9.]+) s", self.log.read_text()):
+            out.setdefault(name, []).append(float(value))
+        return out
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._log_file.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not CHROMIUM.exists():
+        pytest.skip("needs Debian's chromium: apt-get install -y chromium chromium-driver")
+    sync_api = pytest.importorskip("playwright.sync_api")
+    with sync_api.sync_playwright() as pw:
+        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def tiny_scene(tmp_path_factory) -> Path:
+    from fact.sim.cache import cached_scene
+
+    root = cached_scene(REPO / "scenes" / "tiny.yaml", tmp_path_factory.mktemp("cache"))
+    assert not (root / "predictions.json").exists()
+    return root
+
+
+def _open(browser, url: str, downloads: bool = False):
+    page = browser.new_page(viewport={"width": 1600, "height": 1000}, accept_downloads=downloads)
+    page.goto(url)
+    page.wait_for_selector("canvas", timeout=60_000)
+    page.get_by_text("FACT review").wait_for(timeout=60_000)
+    return page
+
+
+def _close_notifications(page) -> None:
+    for button in page.locator(".mantine-Notification-closeButton").all():
+        if button.is_visible():
+            button.click()
+
+
+def _shot(page, name: str, docs_name: str | None = None) -> Path:
+    """A screenshot in tests/artifacts/ (and a copy as docs/docs_name)."""
+    _close_notifications(page)
+    page.wait_for_timeout(1500)  # let swiftshader finish the frame
+    path = ARTIFACTS / name
+    page.screenshot(path=str(path))
+    if docs_name is not None:
+        shutil.copy(path, DOCS / docs_name)
+    return path
+
+
+def _wait(cond, timeout: float, what: str, step: float = 0.25):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = cond()
+        if value:
+            return value
+        time.sleep(step)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _demo_roots() -> list[Path]:
+    """Cached demo scenes with their predictions."""
+    return sorted(p.parent for p in DEMO.glob("demo-*/predictions.json"))
+
+
+def _journal(root: Path) -> list[dict]:
+    path = root / "corrections.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def _check_export(root: Path, n_scans: int, n_edges: int) -> None:
+    out = root / "export"
+    ply = (out / "map.ply").read_bytes()
+    assert ply.startswith(b"ply") and b"element vertex" in ply[:400]
+    n_vertex = int(re.search(rb"element vertex (\d+)", ply[:400]).group(1))
+    assert n_vertex > 1000
+    pcd = (out / "map.pcd").read_bytes()
+    assert b"POINTS" in pcd[:400] and int(re.search(rb"POINTS (\d+)", pcd[:400]).group(1)) == n_vertex
+    kitti = np.loadtxt(out / "poses_kitti.txt")
+    assert kitti.shape == (n_scans, 12) and np.isfinite(kitti).all()
+    tum = np.loadtxt(out / "poses_tum.txt")
+    assert tum.shape == (n_scans, 8)
+    g2o = (out / "graph.g2o").read_text().splitlines()
+    assert sum(line.startswith("VERTEX_SE3:QUAT") for line in g2o) == n_scans
+    assert sum(line.startswith("EDGE_SE3:QUAT") for line in g2o) >= n_edges - 1  # a rejected loop is left out
+    rows = list(csv.DictReader(open(out / "report.csv")))
+    assert len(rows) == n_edges and {"edge", "status", "class_before", "class_after"} <= set(rows[0])
+    assert any(r["status"] in ("fixed", "accepted") and float(r["change_m"]) > 0 for r in rows)
+    doc = json.loads((out / "report.json").read_text())
+    assert len(doc["edges"]) == n_edges and "ate_before" in doc["summary"]
+
+
+def _inspect(page, tag: str, docs: bool = False, snap_to=None) -> tuple[tuple[int, int], float, float]:
+    """Select the worst edge through the queue, colour it by co-visibility and by evidence, snap it in the fields.
+
+    The snap nudges y by 0.4 m, or types in all six fields of ``snap_to(edge) -> T`` (the ground truth).
+    Returns the edge, the seconds from the click to the pair's panel and from the last field to its score.
+    """
+    t = time.perf_counter()
+    page.get_by_role("button", name="Next edge").click()
+    page.get_by_text(re.compile(r"Edge \d+→\d+ · ")).wait_for(timeout=10_000)
+    t_select = time.perf_counter() - t
+    header = page.get_by_text(re.compile(r"Edge \d+→\d+ · ")).inner_text()
+    edge = tuple(int(x) for x in re.search(r"Edge (\d+)→(\d+)", header).groups())
+    _shot(page, f"viewer_pair_{tag}.png")
+
+    page.get_by_text("Colour by co-visibility", exact=True).first.click()  # computed on demand
+    page.get_by_text(re.compile(r"Co-visible: target \d+ of \d+")).wait_for(timeout=60_000)
+    _shot(page, f"viewer_pair_covisibility_{tag}.png", "viewer_pair_covisibility.png" if docs else None)
+    page.get_by_text("Colour by co-visibility", exact=True).first.click()
+    page.get_by_text("Misalignment evidence", exact=True).first.click()
+    page.get_by_text("Misalignment evidence: Sinkhorn divergence").wait_for(timeout=30_000)
+    _shot(page, f"viewer_pair_evidence_{tag}.png")
+    page.get_by_text("Misalignment evidence", exact=True).first.click()
+
+    page.get_by_text("Snap gizmo", exact=True).first.click()
+    if snap_to is None:
+        values = {"y (m)": float(page.get_by_label("y (m)").input_value()) + 0.4}
+    else:
+        from fact.geometry import to_xyz_rpy
+
+        x, y, z, roll, pitch, yaw = to_xyz_rpy(snap_to(edge))
+        values = {"x (m)": x, "y (m)": y, "z (m)": z} | {
+            f"{a} (°)": float(np.degrees(v)) for a, v in (("roll", roll), ("pitch", pitch), ("yaw", yaw))
+        }
+    for label, value in values.items():
+        field = page.get_by_label(label)
+        field.fill(f"{value:.3f}")
+        t = time.perf_counter()
+        field.press("Enter")
+        page.wait_for_timeout(200)  # viser's client sends GUI updates throttled (50 ms, latest only)
+    page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
+    t_snap = time.perf_counter() - t
+    _shot(page, f"viewer_snap_gizmo_{tag}.png", "viewer_snap_gizmo.png" if docs else None)
+    page.get_by_role("button", name="Cancel").click()
+    page.get_by_text("No proposal").wait_for(timeout=10_000)
+    return edge, t_select, t_snap
+
+
+def test_review_a_scene_in_the_browser(browser, tiny_scene):
+    from fact.scene import load_scene
+
+    scene = load_scene(tiny_scene)
+    ARTIFACTS.mkdir(exist_ok=True)
+    server = Server(tiny_scene, ARTIFACTS / "factviz_tiny.log")
+    try:
+        page = _open(browser, server.url, downloads=True)
+        t_page = time.perf_counter() - server.t0
+        # first open of a scene without predictions: scored in the background, with a progress bar
+        page.get_by_text("Scoring edges").wait_for(timeout=60_000)
+        _shot(page, "viewer_scoring_progress.png")
+        _wait(lambda: (tiny_scene / "predictions.json").exists(), 300, "the whole-scene prediction")
+        page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=30_000)
+        no_demo = not _demo_roots()  # else the demo test takes the docs' shots
+        _shot(page, "viewer_map_tiny.png", "viewer_map.png" if no_demo else None)
+
+        (target, source), t_select, t_snap = _inspect(page, "tiny", docs=no_demo)
+        page.get_by_text("Snap gizmo", exact=True).first.click()
+
+        # re-register from the current estimate and apply
+        page.get_by_role("button", name="Re-register").click()
+        page.get_by_text("Proposal: reregister").wait_for(timeout=120_000)
+        _shot(page, "viewer_reregister.png")
+        page.get_by_role("button", name="Apply", exact=True).click()
+        entries = _wait(lambda: [e for e in _journal(tiny_scene) if e["action"] == "reregister"], 30, "the journal")
+        assert entries[0]["edges"] == [[target, source]] and entries[0]["note"] == "gicp"
+        assert np.asarray(entries[0]["T_after"][0]).shape == (4, 4) and entries[0]["client"].startswith("tab-")
+        page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
+
+        # undo by hotkey, redo by button: both journalled, the edge fixed again
+        page.mouse.click(40, 300)  # focus the page, not an input: hotkeys are ignored while typing
+        page.keyboard.press("Control+z")
+        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "undo", 20, "undo by hotkey")
+        page.get_by_role("button", name="Redo").click()
+        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "redo", 20, "redo by button")
+        page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
+
+        # a second tab sees the same review; its accept of this edge drops this tab's proposal on it
+        page.get_by_label("y (m)").fill(f"{float(page.get_by_label('y (m)').input_value()) + 0.2:.3f}")
+        page.get_by_label("y (m)").press("Enter")
+        page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
+        other = _open(browser, server.url)
+        other.get_by_label("Edge", exact=True).click()
+        other.get_by_role("option", name=re.compile(f" {target}→{source} .*fixed")).click()
+        other.get_by_text(f"Edge {target}→{source} · ").wait_for(timeout=20_000)
+        other.get_by_role("button", name="Accept edge").click()
+        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "accept", 20, "accept in the other tab")
+        page.get_by_text("Edge changed in another tab").wait_for(timeout=20_000)
+        page.get_by_text("No proposal").wait_for(timeout=10_000)
+        page.get_by_text("· accepted ·").first.wait_for(timeout=10_000)
+        assert _journal(tiny_scene)[-1]["client"] != entries[0]["client"]
+        other.close()
+
+        # a click on a 3-D edge selects it: the camera was framed on the pair, so its edge is at the centre
+        page.get_by_role("button", name="Close pair").click()
+        page.get_by_text(re.compile(r"Edge \d+→\d+ · ")).wait_for(state="hidden", timeout=10_000)
+        page.wait_for_timeout(1500)
+        box = page.locator("canvas[data-engine]").bounding_box()
+        page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        page.get_by_text(f"Edge {target}→{source} · ").wait_for(timeout=20_000)
+        _shot(page, "viewer_clicked_edge.png")
+
+        # the paper's demo button (the tiny scene may have nothing flagged)
+        page.get_by_role("button", name="Close pair").click()
+        page.get_by_text(re.compile(r"Edge \d+→\d+ · ")).wait_for(state="hidden", timeout=10_000)
+        page.get_by_text("Export", exact=True).first.click()
+        page.get_by_role("button", name="Fix every flagged edge").click()
+        page.get_by_text(re.compile("Nothing to fix|Flagged edges fixed")).first.wait_for(timeout=120_000)
+
+        # export, offered as a download
+        page.get_by_role("button", name="Export corrected map").click()
+        page.get_by_text("Export written").wait_for(timeout=120_000)
+        _check_export(tiny_scene, len(scene), len(scene.edges))
+        with page.expect_download(timeout=60_000) as info:
+            page.get_by_role("button", name="Download file").click()
+        got = Path(info.value.path())
+        assert got.read_bytes() == (tiny_scene / "export" / info.value.suggested_filename).read_bytes()
+        page.get_by_text("ATE rmse").wait_for(timeout=30_000)
+        _shot(page, "viewer_export.png")
+        page.close()
+    finally:
+        server.stop()
+    times = server.times() | {"browser_page_ready_s": [t_page], "browser_select_to_pair_s": [t_select],
+                              "browser_snap_to_score_s": [t_snap]}  # fmt: skip
+    (ARTIFACTS / "timings_tiny.json").write_text(json.dumps(times, indent=1))  # measured, not asserted
+
+
+def test_demo_scene_screenshots_and_times(browser, tmp_path):
+    """The docs' screenshots and the times on the cached demo scene (180 scans, predictions); skipped if not cached."""
+    roots = _demo_roots()
+    if not roots:
+        pytest.skip("the demo scene is not cached with predictions (run `factviz demo --no-viewer`)")
+    ARTIFACTS.mkdir(exist_ok=True)
+    root = tmp_path / "demo"  # a copy: the fix below must not touch the user's cached scene
+    shutil.copytree(roots[-1], root, ignore=shutil.ignore_patterns("corrections.jsonl*", "export", ".export*"))
+    server = Server(root, ARTIFACTS / "factviz_demo.log")
+    try:
+        page = _open(browser, server.url)
+        _wait(lambda: "startup_to_map_sent" in server.times(), 60, "the map")
+        t_ready = time.perf_counter() - server.t0
+        _shot(page, "viewer_map_demo.png", "viewer_map.png")
+        from fact.scene import load_scene
+
+        scene = load_scene(roots[-1])
+        gt = {e.key: scene.gt_relative(e) for e in scene.edges}
+        _, t_select, t_snap = _inspect(page, "demo", docs=True, snap_to=gt.get)
+
+        # the paper's demo: every flagged edge replaced by its ground truth, the map before and after
+        page.get_by_role("button", name="Close pair").click()
+        page.get_by_text("Export", exact=True).first.click()
+        page.get_by_label("Variant").click()
+        page.get_by_role("option", name="gt", exact=True).click()
+        page.get_by_role("button", name="Fix every flagged edge").click()
+        page.get_by_text("ATE rmse").wait_for(timeout=120_000)
+        entry = _wait(lambda: [e for e in _journal(root) if e["action"] == "fix_flagged"], 30, "the journal")[0]
+        assert entry["note"] == "gt" and len(entry["edges"]) >= 1
+        _shot(page, "viewer_fixed_summary.png")
+        page.get_by_text("Export", exact=True).first.click()
+        page.get_by_text("Map and filters", exact=True).first.click()
+        page.get_by_role("button", name="View whole map").click()
+        page.wait_for_timeout(4000)  # 180 scans move: software WebGL takes a few frames
+        _shot(page, "viewer_fixed_after.png")
+        page.get_by_text("Map as opened (before)", exact=True).first.click()
+        page.wait_for_timeout(4000)
+        _shot(page, "viewer_fixed_before.png")
+        page.close()
+    finally:
+        server.stop()
+    times = server.times() | {"browser_map_ready_s": [t_ready], "browser_select_to_pair_s": [t_select],
+                              "browser_snap_to_score_s": [t_snap]}  # fmt: skip
+    (ARTIFACTS / "timings_demo.json").write_text(json.dumps(times, indent=1))
