@@ -51,9 +51,13 @@ def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePre
 
 
 class Predictor:
-    """A loaded model that scores pairs; keep one and call it after every edit (no reload)."""
+    """A loaded model that scores pairs; keep one and call it after every edit (no reload).
 
-    def __init__(self, model: str | Path | LoadedModel = "pcr", *, threads: int | None = None, seed: int = 0):
+    ``threads`` sets torch's intra-op threads (default 1: one forward takes ~0.2 s; with 2 threads next to
+    busy feature workers torch's spinning threads made it ~20x slower here). None leaves torch's setting.
+    """
+
+    def __init__(self, model: str | Path | LoadedModel = "pcr", *, threads: int | None = 1, seed: int = 0):
         self.loaded = model if isinstance(model, LoadedModel) else load_model(model)
         self.name = str(model) if not isinstance(model, LoadedModel) else self.loaded.meta.get("name", "model")
         self.seed = seed

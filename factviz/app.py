@@ -12,6 +12,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +96,7 @@ class ViewerApp:
         self.timings: dict[str, list[float]] = {}
         self._dirty = threading.Event()
         self._rescoring = threading.Lock()
+        self._interactive = 0  # snaps and re-registrations running: background re-scoring yields to them
         self._views_lock = threading.Lock()
         review.listeners.append(lambda _r: self._dirty.set())
         self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
@@ -170,6 +172,17 @@ class ViewerApp:
             self.progress(None)
         self.record("predict_scene", time.perf_counter() - t)
 
+    @contextmanager
+    def interactive(self):
+        """Mark an expert-facing job (snap, re-register) as running, so background re-scoring pauses."""
+        with self._views_lock:
+            self._interactive += 1
+        try:
+            yield
+        finally:
+            with self._views_lock:
+                self._interactive -= 1
+
     def request_rescore(self) -> None:
         """Re-score the affected edges in the background (one run at a time; it loops until none is left)."""
 
@@ -178,8 +191,12 @@ class ViewerApp:
                 return
             try:
                 while self.review.affected and self.review.predictor is not None:
-                    if not self.review.rescore_affected(lambda d, n: self.progress("Re-scoring affected edges", d, n)):
-                        break
+                    done = self.review.rescore_affected(lambda d, n: self.progress("Re-scoring affected edges", d, n),
+                                                        stop=lambda: self._interactive > 0)  # fmt: skip
+                    if not done:
+                        if self._interactive == 0:
+                            break
+                        time.sleep(0.5)  # wait for the expert's job, then go on
             finally:
                 self._rescoring.release()
                 self.progress(None)

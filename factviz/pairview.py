@@ -304,7 +304,8 @@ class PairPanel:
             time.sleep(delay)
             if token != self._token:
                 return
-            p = self.review.propose_snap(k, T)
+            with self.app.interactive():
+                p = self.review.propose_snap(k, T)
             if token == self._token:
                 self._offer(p)
                 self.app.record("snap_release_to_score_shown", time.perf_counter() - t0)
@@ -322,7 +323,8 @@ class PairPanel:
 
         def job() -> None:
             t = time.perf_counter()
-            p = self.review.propose_reregister(k, method, init)
+            with self.app.interactive():
+                p = self.review.propose_reregister(k, method, init)
             if token == self._token:
                 self._offer(p, move=True)
                 self.app.record("reregister", time.perf_counter() - t)
@@ -357,6 +359,8 @@ class PairPanel:
             rows.append(
                 ("true ε (ground truth)", f"{eps0:.3f} m I{pcr_class(eps0)}", f"{eps1:.3f} m I{pcr_class(eps1)}")
             )
+        if p.error:
+            rows.append(("not scored", "", p.error))
         table = "\n".join(f"| {a} | {b} | **{c}** |" for a, b, c in rows)
         self.proposal_md.content = (
             f"**Proposal: {p.action}** (not applied yet)\n\n| | now | proposed |\n|---|---|---|\n{table}"

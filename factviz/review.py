@@ -12,6 +12,8 @@ Semantics:
 - edges whose pose-implied transform the last change moved are ``affected``; ``rescore_affected``
   scores the pair as the map now places it (``map_prediction``), for the background thread;
 - an expert edge keeps its information matrix (it is a hard constraint: only its T matters);
+- listeners are called after every change, with the lock held and from any thread: they must only
+  note that a redraw is due (no blocking, no other locks);
 - every action goes to the journal before it returns; reopening replays it (no re-scoring, no
   registration: the journal holds the results).
 """
@@ -77,6 +79,7 @@ class Proposal:
     fitness_before: float | None = None
     fitness_after: float | None = None
     method: str = ""
+    error: str = ""  # why it could not be scored (e.g. nothing co-visible)
 
 
 @dataclass
@@ -211,22 +214,23 @@ class Review:
         return bool(self._undone)
 
     # ---- proposals -------------------------------------------------------------------------------
-    def _score(self, k: int, T: np.ndarray) -> tuple[EdgePrediction | None, object | None]:
+    def _score(self, k: int, T: np.ndarray) -> tuple[EdgePrediction | None, object | None, str]:
+        """Prediction, features and, when it cannot be scored, why."""
         if self.predictor is None:
-            return None, None
+            return None, None, "no model loaded"
         e = self.states[k].edge
         try:
             probs, feats = self.predictor.score_pair(self.scene.scans[e.target].points, self.scene.scans[e.source].points,
                                                      T, self.scene.sensor)  # fmt: skip
-        except FactError:  # e.g. nothing co-visible: the proposal stays unscored
-            return None, None
-        return summarise(probs, e.target, e.source, e.kind), feats
+        except FactError as exc:  # e.g. nothing co-visible: the proposal stays unscored
+            return None, None, str(exc)
+        return summarise(probs, e.target, e.source, e.kind), feats, ""
 
     def propose_snap(self, k: int, T: np.ndarray) -> Proposal:
         """The expert's hand-placed T for edge k, re-scored by FACT."""
         rev = self.states[k].revision
-        pred, feats = self._score(k, np.asarray(T, dtype=np.float64))
-        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats)
+        pred, feats, err = self._score(k, np.asarray(T, dtype=np.float64))
+        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err)
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
@@ -241,8 +245,8 @@ class Review:
         kw = ODOMETRY_DEFAULTS.get(method, {})
         before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose
         res = register(src, tgt, init, method, **kw)
-        pred, feats = self._score(k, res.T)
-        return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method)
+        pred, feats, err = self._score(k, res.T)
+        return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err)
 
     # ---- actions ---------------------------------------------------------------------------------
     def apply(self, proposal: Proposal, client: str = "") -> Entry:
@@ -288,25 +292,30 @@ class Review:
 
         if variant == "gt" and self.scene.gt_poses is None:
             raise FactError("the scene has no ground truth to fix edges with")
-        with self.lock:
+        with self.lock:  # choose under the lock, compute outside it, commit under it if nothing changed
             todo = [k for k in self.queue(reviewed=False) if self.states[k].prediction is not None
                     and self.states[k].prediction.predicted_class >= min_class and self.states[k].active]  # fmt: skip
-            changes = {}
-            for n, k in enumerate(todo):
-                e = self.states[k].edge
-                if variant == "gt":
-                    T = self.scene.gt_relative(e)
-                else:
-                    src = crop_range(self.scene.scans[e.source].points, self.scene.sensor)
-                    tgt = crop_range(self.scene.scans[e.target].points, self.scene.sensor)
-                    guess = self._motion_guess(k, set(todo)) if e.kind == "odometry" else e.T
-                    guess = register(src, tgt, guess, "gicp", **COARSE).T
-                    T = register(src, tgt, guess, "gicp").T
-                changes[k] = (T, self._score(k, T)[0], "fixed")
-                if progress is not None:
-                    progress(n + 1, len(todo))
-            if not changes:
-                return None
+            revisions = {k: self.states[k].revision for k in todo}
+            guesses = {k: self._motion_guess(k, set(todo)) if self.states[k].edge.kind == "odometry"
+                       else self.states[k].edge.T for k in todo}  # fmt: skip
+        changes = {}
+        for n, k in enumerate(todo):
+            e = self.states[k].edge
+            if variant == "gt":
+                T = self.scene.gt_relative(e)
+            else:
+                src = crop_range(self.scene.scans[e.source].points, self.scene.sensor)
+                tgt = crop_range(self.scene.scans[e.target].points, self.scene.sensor)
+                guess = register(src, tgt, guesses[k], "gicp", **COARSE).T
+                T = register(src, tgt, guess, "gicp").T
+            changes[k] = (T, self._score(k, T)[0], "fixed")
+            if progress is not None:
+                progress(n + 1, len(todo))
+        if not changes:
+            return None
+        with self.lock:
+            for k, rev in revisions.items():
+                self._check_revision(k, rev)
             return self._commit("fix_flagged", changes, client, note=variant)
 
     def _motion_guess(self, k: int, flagged: set[int]) -> np.ndarray:
@@ -338,23 +347,31 @@ class Review:
             return self._log(Entry(self._next_seq(), "redo", client=client))
 
     # ---- background re-scoring -------------------------------------------------------------------
-    def rescore_affected(self, progress: Callable[[int, int], None] | None = None) -> list[int]:
-        """Score each affected edge as the current map places it; returns the edges done."""
+    def rescore_affected(
+        self, progress: Callable[[int, int], None] | None = None, stop: Callable[[], bool] | None = None
+    ) -> list[int]:
+        """Score each affected edge as the current map places it; returns the edges done.
+
+        ``stop`` is asked before each edge (e.g. to yield to an interactive snap); listeners hear of each edge.
+        """
         with self.lock:
             todo = sorted(self.affected)
             poses = self.poses.copy()
         done = []
         for n, k in enumerate(todo):
+            if stop is not None and stop():
+                break
             e = self.states[k].edge
             pred = self._score(k, relative(poses[e.target], poses[e.source]))[0]
             with self.lock:
-                if np.array_equal(poses, self.poses):  # the map did not change meanwhile
-                    self.states[k].map_prediction = pred
-                    self.affected.discard(k)
-                    done.append(k)
+                if not np.array_equal(poses, self.poses):  # the map changed meanwhile: start again
+                    break
+                self.states[k].map_prediction = pred
+                self.affected.discard(k)
+                done.append(k)
+                self._notify()
             if progress is not None:
                 progress(n + 1, len(todo))
-        self._notify()
         return done
 
     def set_predictions(self, preds: list[EdgePrediction | None]) -> None:
