@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps eval
+.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps eval bench-viewer
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -43,14 +43,19 @@ test-slow: $(STAMP) browser-deps
 	$(PY) -m pytest -q -m slow
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check fact factviz tests
-	$(VENV)/bin/ruff format --check fact factviz tests
+	$(VENV)/bin/ruff check fact factviz tests scripts
+	$(VENV)/bin/ruff format --check fact factviz tests scripts
 
 # Held-out simulated scenes (scenes/eval/*.yaml and the demo), simulated once into the cache, scored by the
 # shipped model against their ground truth: eval/report.json and eval/confusion.png.
 EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) scenes/demo.yaml
 eval: $(STAMP)
 	$(VENV)/bin/fact eval $$(for r in $(EVAL_RECIPES); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done) --out eval
+
+# The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
+# whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
+bench-viewer: $(STAMP) browser-deps
+	$(PY) scripts/bench_viewer.py --json bench_viewer.json
 
 clean-cache:
 	rm -rf $(CACHE)/scenes

@@ -214,8 +214,8 @@ class ViewerApp:
         with self._views_lock:
             self.views[client.client_id] = view
         client.flush()
-        self.record("client_map_drawn", time.perf_counter() - t)
-        if len(self.timings["client_map_drawn"]) == 1:
+        self.record("client_map_sent", time.perf_counter() - t)
+        if len(self.timings["client_map_sent"]) == 1:
             self.record("startup_to_map_sent", time.perf_counter() - START)
 
     def _disconnect(self, client) -> None:

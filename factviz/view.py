@@ -332,7 +332,7 @@ class ClientView:
             self._update_queue()
         self.client.flush()
         if k is not None:
-            self.app.record("select_to_pair_shown", time.perf_counter() - t)
+            self.app.record("select_to_pair_sent", time.perf_counter() - t)
 
     def history(self, what: str) -> None:
         """Undo or redo (shared by every tab), then re-score what moved."""

@@ -20,64 +20,27 @@ import json
 import os
 import re
 import shutil
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from viewer_harness import (
+    CHROMIUM,
+    REPO,
+    Server,
+    close_notifications,
+    fill_numbers,
+    launch_chromium,
+    open_page,
+    wait_until,
+)
 
 pytestmark = pytest.mark.slow
 
-REPO = Path(__file__).resolve().parent.parent
 ARTIFACTS = REPO / "tests" / "artifacts"
 DOCS = REPO / "docs"
-CHROMIUM = Path("/usr/bin/chromium")
-ARGS = ["--headless=new", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-        "--ignore-gpu-blocklist"]  # fmt: skip
 DEMO = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact")) / "scenes"
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """`factviz SCENE --port P` in a subprocess; its stderr (with the measured times) in a log file."""
-
-    def __init__(self, scene: Path, log: Path):
-        self.port = _free_port()
-        self.log = log
-        self.t0 = time.perf_counter()
-        self._log_file = open(log, "w")  # noqa: SIM115 (closed in stop)
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from factviz.cli import main; main()", str(scene), "--port", str(self.port)],
-            stdout=subprocess.DEVNULL, stderr=self._log_file, cwd=REPO,
-        )  # fmt: skip
-        self.url = f"http://127.0.0.1:{self.port}"
-        deadline = time.time() + 120
-        while "open http" not in log.read_text():
-            assert self.proc.poll() is None, log.read_text()
-            assert time.time() < deadline, "factviz did not start"
-            time.sleep(0.2)
-
-    def times(self) -> dict[str, list[float]]:
-        out: dict[str, list[float]] = {}
-        for name, value in re.findall(r"factviz: time (\S+) ([0-9.]+) s", self.log.read_text()):
-            out.setdefault(name, []).append(float(value))
-        return out
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-        self._log_file.close()
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +49,7 @@ def browser():
         pytest.skip("needs Debian's chromium: apt-get install -y chromium chromium-driver")
     sync_api = pytest.importorskip("playwright.sync_api")
     with sync_api.sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        b = launch_chromium(pw)
         yield b
         b.close()
 
@@ -100,39 +63,15 @@ def tiny_scene(tmp_path_factory) -> Path:
     return root
 
 
-def _open(browser, url: str, downloads: bool = False):
-    page = browser.new_page(viewport={"width": 1600, "height": 1000}, accept_downloads=downloads)
-    page.goto(url)
-    page.wait_for_selector("canvas", timeout=60_000)
-    page.get_by_text("FACT review").wait_for(timeout=60_000)
-    return page
-
-
-def _close_notifications(page) -> None:
-    for button in page.locator(".mantine-Notification-closeButton").all():
-        if button.is_visible():
-            button.click()
-
-
 def _shot(page, name: str, docs_name: str | None = None) -> Path:
     """A screenshot in tests/artifacts/ (and a copy as docs/docs_name)."""
-    _close_notifications(page)
+    close_notifications(page)
     page.wait_for_timeout(1500)  # let swiftshader finish the frame
     path = ARTIFACTS / name
     page.screenshot(path=str(path))
     if docs_name is not None:
         shutil.copy(path, DOCS / docs_name)
     return path
-
-
-def _wait(cond, timeout: float, what: str, step: float = 0.25):
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = cond()
-        if value:
-            return value
-        time.sleep(step)
-    raise AssertionError(f"timed out waiting for {what}")
 
 
 def _demo_roots() -> list[Path]:
@@ -200,12 +139,7 @@ def _inspect(page, tag: str, docs: bool = False, snap_to=None) -> tuple[tuple[in
         values = {"x (m)": x, "y (m)": y, "z (m)": z} | {
             f"{a} (°)": float(np.degrees(v)) for a, v in (("roll", roll), ("pitch", pitch), ("yaw", yaw))
         }
-    for label, value in values.items():
-        field = page.get_by_label(label)
-        field.fill(f"{value:.3f}")
-        t = time.perf_counter()
-        field.press("Enter")
-        page.wait_for_timeout(200)  # viser's client sends GUI updates throttled (50 ms, latest only)
+    t = fill_numbers(page, values)
     page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
     t_snap = time.perf_counter() - t
     _shot(page, f"viewer_snap_gizmo_{tag}.png", "viewer_snap_gizmo.png" if docs else None)
@@ -221,12 +155,12 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
     ARTIFACTS.mkdir(exist_ok=True)
     server = Server(tiny_scene, ARTIFACTS / "factviz_tiny.log")
     try:
-        page = _open(browser, server.url, downloads=True)
+        page = open_page(browser, server.url, downloads=True)
         t_page = time.perf_counter() - server.t0
         # first open of a scene without predictions: scored in the background, with a progress bar
         page.get_by_text("Scoring edges").wait_for(timeout=60_000)
         _shot(page, "viewer_scoring_progress.png")
-        _wait(lambda: (tiny_scene / "predictions.json").exists(), 300, "the whole-scene prediction")
+        wait_until(lambda: (tiny_scene / "predictions.json").exists(), 300, "the whole-scene prediction")
         page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=30_000)
         no_demo = not _demo_roots()  # else the demo test takes the docs' shots
         _shot(page, "viewer_map_tiny.png", "viewer_map.png" if no_demo else None)
@@ -239,7 +173,9 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         page.get_by_text("Proposal: reregister").wait_for(timeout=120_000)
         _shot(page, "viewer_reregister.png")
         page.get_by_role("button", name="Apply", exact=True).click()
-        entries = _wait(lambda: [e for e in _journal(tiny_scene) if e["action"] == "reregister"], 30, "the journal")
+        entries = wait_until(
+            lambda: [e for e in _journal(tiny_scene) if e["action"] == "reregister"], 30, "the journal"
+        )
         assert entries[0]["edges"] == [[target, source]] and entries[0]["note"] == "gicp"
         assert np.asarray(entries[0]["T_after"][0]).shape == (4, 4) and entries[0]["client"].startswith("tab-")
         page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
@@ -247,21 +183,21 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         # undo by hotkey, redo by button: both journalled, the edge fixed again
         page.mouse.click(40, 300)  # focus the page, not an input: hotkeys are ignored while typing
         page.keyboard.press("Control+z")
-        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "undo", 20, "undo by hotkey")
+        wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "undo", 20, "undo by hotkey")
         page.get_by_role("button", name="Redo").click()
-        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "redo", 20, "redo by button")
+        wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "redo", 20, "redo by button")
         page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
 
         # a second tab sees the same review; its accept of this edge drops this tab's proposal on it
         page.get_by_label("y (m)").fill(f"{float(page.get_by_label('y (m)').input_value()) + 0.2:.3f}")
         page.get_by_label("y (m)").press("Enter")
         page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
-        other = _open(browser, server.url)
+        other = open_page(browser, server.url)
         other.get_by_label("Edge", exact=True).click()
         other.get_by_role("option", name=re.compile(f" {target}→{source} .*fixed")).click()
         other.get_by_text(f"Edge {target}→{source} · ").wait_for(timeout=20_000)
         other.get_by_role("button", name="Accept edge").click()
-        _wait(lambda: _journal(tiny_scene)[-1]["action"] == "accept", 20, "accept in the other tab")
+        wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "accept", 20, "accept in the other tab")
         page.get_by_text("Edge changed in another tab").wait_for(timeout=20_000)
         page.get_by_text("No proposal").wait_for(timeout=10_000)
         page.get_by_text("· accepted ·").first.wait_for(timeout=10_000)
@@ -312,8 +248,8 @@ def test_demo_scene_screenshots_and_times(browser, tmp_path):
     shutil.copytree(roots[-1], root, ignore=shutil.ignore_patterns("corrections.jsonl*", "export", ".export*"))
     server = Server(root, ARTIFACTS / "factviz_demo.log")
     try:
-        page = _open(browser, server.url)
-        _wait(lambda: "startup_to_map_sent" in server.times(), 60, "the map")
+        page = open_page(browser, server.url)
+        wait_until(lambda: "startup_to_map_sent" in server.times(), 60, "the map")
         t_ready = time.perf_counter() - server.t0
         _shot(page, "viewer_map_demo.png", "viewer_map.png")
         from fact.scene import load_scene
@@ -329,7 +265,7 @@ def test_demo_scene_screenshots_and_times(browser, tmp_path):
         page.get_by_role("option", name="gt", exact=True).click()
         page.get_by_role("button", name="Fix every flagged edge").click()
         page.get_by_text("ATE rmse").wait_for(timeout=120_000)
-        entry = _wait(lambda: [e for e in _journal(root) if e["action"] == "fix_flagged"], 30, "the journal")[0]
+        entry = wait_until(lambda: [e for e in _journal(root) if e["action"] == "fix_flagged"], 30, "the journal")[0]
         assert entry["note"] == "gt" and len(entry["edges"]) >= 1
         _shot(page, "viewer_fixed_summary.png")
         page.get_by_text("Export", exact=True).first.click()

@@ -1,0 +1,210 @@
+"""Benchmark of the viewer's speed targets (issue 4, "Speed"), in Debian's headless chromium.
+
+1. startup: from launching `factviz SCENE` to the map and edges drawn (target 10 s, predictions cached);
+2. select: a queue entry chosen until its pair is shown (target 1 s; median over --selects edges);
+3. snap: a nudge in the snap number fields until the new score is shown (target 2 s; median over --snaps);
+4. whole-scene prediction on a copy of the scene without predictions (target 150 s for 150 edges;
+   --skip-predict leaves it out: it takes minutes).
+Each is measured by the server (its `factviz: time NAME S s` log lines) and by the browser (wall clock
+here, software WebGL). Writes a table to stdout and everything to --json.
+
+    .venv/bin/python scripts/bench_viewer.py [SCENE] [--json FILE] [--skip-predict] [--port P]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "tests"))
+from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_frame, open_page  # noqa: E402
+
+TARGETS = {"startup_s": 10.0, "select_s": 1.0, "snap_s": 2.0, "predict_150_edges_s": 150.0}
+NOT_COPIED = {"predictions.json", "corrections.jsonl", "export", ".factviz_cache"}
+
+
+def median(values: list[float]) -> float | None:
+    return statistics.median(values) if values else None
+
+
+def frame_time(page: Any, t0: float) -> float:
+    """Seconds from t0 until the page has drawn what it has received."""
+    next_frame(page)
+    return time.perf_counter() - t0
+
+
+def bench_startup(server: Server, page: Any, predicted: bool) -> dict[str, Any]:
+    """Launch to listening, to the GUI with the queue, to the map drawn; waits for a first prediction."""
+    t_gui = time.perf_counter() - server.t0
+    page.get_by_text("edges through the filters").wait_for(timeout=60_000)
+    t_queue = time.perf_counter() - server.t0
+    map_sent = server.wait_time("startup_to_map_sent")[0]
+    out = {
+        "predictions_cached": predicted,
+        "launch_to_listening_s": server.t_listening - server.t0,
+        "launch_to_gui_s": t_gui,
+        "launch_to_queue_s": t_queue,
+        "launch_to_map_drawn_s": frame_time(page, server.t0),  # the map went out before the queue showed
+        "server_startup_to_map_sent_s": map_sent,
+        "server_client_map_sent_s": server.wait_time("client_map_sent")[0],
+    }
+    if not predicted:  # a first open scores the scene first: wait for it, with the progress bar
+        server.wait_time("predict_scene", timeout=3600)
+        page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=60_000)
+        out["server_predict_scene_s"] = server.times()["predict_scene"][0]
+    return out
+
+
+def bench_select(server: Server, page: Any, n: int) -> dict[str, Any]:
+    """Choose the n worst queue entries one after the other (the last one stays open)."""
+    text, frame = [], []
+    for rank in range(1, n + 1):
+        page.get_by_label("Edge", exact=True).click()
+        option = page.get_by_role("option").nth(rank)  # option 0 is "(choose an edge)"
+        edge = edge_of(option.inner_text())
+        t = time.perf_counter()
+        option.click()
+        page.get_by_text(f"Edge {edge[0]}→{edge[1]} · ").wait_for(timeout=30_000)
+        text.append(time.perf_counter() - t)
+        frame.append(frame_time(page, t))
+        page.wait_for_timeout(500)
+    server_s = server.wait_time("select_to_pair_sent", n)[-n:]
+    return {"edges": n, "server_s": server_s, "browser_text_s": text, "browser_drawn_s": frame,
+            "server_median_s": median(server_s), "browser_median_s": median(frame)}  # fmt: skip
+
+
+def bench_snap(server: Server, page: Any, n: int) -> dict[str, Any]:
+    """Nudge y of the open pair by 0.1 m n times (cancelled in between): field to the proposal's score."""
+    page.get_by_text("Snap gizmo", exact=True).first.click()
+    browser_s = []
+    for _ in range(n):
+        y = float(page.get_by_label("y (m)").input_value())
+        t = fill_numbers(page, {"y (m)": y + 0.1})
+        page.get_by_text("Proposal: snap").wait_for(timeout=120_000)
+        browser_s.append(time.perf_counter() - t)
+        page.get_by_role("button", name="Cancel").click()
+        page.get_by_text("No proposal").wait_for(timeout=10_000)
+    page.get_by_text("Snap gizmo", exact=True).first.click()
+    server_s = server.wait_time("snap_release_to_score_shown", n)[-n:]
+    return {"nudges": n, "server_s": server_s, "browser_s": browser_s,
+            "server_median_s": median(server_s), "browser_median_s": median(browser_s)}  # fmt: skip
+
+
+def unpredicted_copy(src: Path, dst: Path) -> Path:
+    """The scene without predictions, journal, export and overview cache; its scans linked, not copied."""
+    dst.mkdir(parents=True)
+    for p in src.iterdir():
+        if p.name in NOT_COPIED or p.name.startswith(".export") or p.name.startswith("corrections.jsonl"):
+            continue
+        if p.name == "scans":
+            (dst / p.name).symlink_to(p.resolve(), target_is_directory=True)
+        elif p.is_dir():
+            shutil.copytree(p, dst / p.name)
+        else:
+            shutil.copy2(p, dst / p.name)
+    return dst
+
+
+def bench_predict(browser: Any, scene: Path, tmp: Path, port: int | None) -> dict[str, Any]:
+    """Open an unpredicted copy: launch until the progress bar is gone, edges/s, projected time for 150."""
+    from fact.scene import load_scene
+
+    root = unpredicted_copy(scene, tmp / "unpredicted" / scene.name)
+    n_edges = len(load_scene(root).edges)
+    server = Server(root, tmp / "factviz_predict.log", port)
+    try:
+        page = open_page(browser, server.url)
+        progress = page.get_by_text("Scoring edges")
+        progress.first.wait_for(timeout=60_000)
+        seen = progress.first.inner_text()
+        seconds = server.wait_time("predict_scene", timeout=3600)[0]
+        progress.first.wait_for(state="hidden", timeout=60_000)
+        t_done = time.perf_counter() - server.t0
+        page.close()
+    finally:
+        server.stop()
+    rate = n_edges / seconds
+    return {"edges": n_edges, "server_predict_scene_s": seconds, "launch_to_progress_gone_s": t_done,
+            "progress_seen": seen, "edges_per_s": rate, "projected_150_edges_s": 150 / rate}  # fmt: skip
+
+
+def table(result: dict[str, Any]) -> str:
+    """The headline numbers against the targets, one row each."""
+    st, se, sn, pr = (result.get(k) or {} for k in ("startup", "select", "snap", "predict"))
+    rows = [
+        ("startup: launch → map drawn (browser)", st.get("launch_to_map_drawn_s"), TARGETS["startup_s"]),
+        ("startup: startup_to_map_sent (server)", st.get("server_startup_to_map_sent_s"), TARGETS["startup_s"]),
+        ("select → pair drawn, median (browser)", se.get("browser_median_s"), TARGETS["select_s"]),
+        ("select_to_pair_sent, median (server)", se.get("server_median_s"), TARGETS["select_s"]),
+        ("snap nudge → score, median (browser)", sn.get("browser_median_s"), TARGETS["snap_s"]),
+        ("snap_release_to_score_shown, median (server)", sn.get("server_median_s"), TARGETS["snap_s"]),
+        ("predict: projected for 150 edges", pr.get("projected_150_edges_s"), TARGETS["predict_150_edges_s"]),
+    ]
+    lines = [f"{'measure':<46} {'seconds':>8} {'target':>7}  ok", "-" * 67]
+    for name, value, target in rows:
+        if value is None:
+            continue
+        lines.append(f"{name:<46} {value:8.2f} {target:7.1f}  {'yes' if value <= target else 'NO'}")
+    if pr:
+        lines.append(f"(predict: {pr['edges']} edges in {pr['server_predict_scene_s']:.1f} s, "
+                     f"{pr['edges_per_s']:.2f} edges/s)")  # fmt: skip
+    if not st.get("predictions_cached", True):
+        lines.append("(startup measured on a scene without predictions: not the cached case of the target)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scene", nargs="?", type=Path, help="scene folder (default: the cached demo scene)")
+    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--skip-predict", action="store_true", help="leave out the whole-scene prediction (minutes)")
+    ap.add_argument("--port", type=int, help="port for factviz (default: a free one)")
+    ap.add_argument("--selects", type=int, default=5, help="edges to select (median)")
+    ap.add_argument("--snaps", type=int, default=3, help="snap nudges (median)")
+    args = ap.parse_args(argv)
+    from playwright.sync_api import sync_playwright
+
+    if args.scene is None:
+        from fact.sim.cache import cached_scene
+
+        args.scene = cached_scene(REPO / "scenes" / "demo.yaml")
+    scene = args.scene.resolve()
+    result: dict[str, Any] = {"scene": str(scene), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
+                              "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": TARGETS}  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp, sync_playwright() as pw:
+        browser = launch_chromium(pw)
+        predicted = (scene / "predictions.json").exists()
+        server = Server(scene, Path(tmp) / "factviz.log", args.port)
+        try:
+            page = open_page(browser, server.url)
+            result["startup"] = bench_startup(server, page, predicted)
+            result["select"] = bench_select(server, page, args.selects)
+            result["snap"] = bench_snap(server, page, args.snaps)
+            page.close()
+            result["server_times"] = server.times()
+        except BaseException:
+            print(server.text()[-4000:], file=sys.stderr)
+            raise
+        finally:
+            server.stop()
+        if not args.skip_predict:
+            result["predict"] = bench_predict(browser, scene, Path(tmp), args.port)
+        browser.close()
+    print(table(result))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
