@@ -16,6 +16,9 @@ the angle at q_k; nu is min-max normalised over all vertices of that hull.
 
 from __future__ import annotations
 
+import hashlib
+import threading
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -26,6 +29,7 @@ from fact.errors import FactError
 
 HPR_EXPONENT = 2.75  # R = 10**HPR_EXPONENT * max distance to the viewpoint
 SCORE_CONSTANT = 0.5  # normalised score when all nu of a hull are equal
+OWN_VIEW_CACHE = 16  # HPR runs of clouds from their own sensor kept for reuse (re-scoring an edited edge)
 
 
 @dataclass
@@ -106,19 +110,48 @@ def _visible(n: int, view: HullView) -> np.ndarray:
     return m
 
 
+_own_views: OrderedDict[bytes, HullView] = OrderedDict()
+_own_lock = threading.Lock()
+
+
+def own_view(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT) -> HullView:
+    """HPR of a cloud from its own sensor, cached by content: it does not change when the estimate does."""
+    p = np.ascontiguousarray(points, np.float64)
+    key = hashlib.blake2b(p.tobytes() + np.asarray(viewpoint, np.float64).tobytes() + repr(exponent).encode(),
+                          digest_size=16).digest()  # fmt: skip
+    with _own_lock:
+        if key in _own_views:
+            _own_views.move_to_end(key)
+            return _own_views[key]
+    view = hidden_point_removal(p, viewpoint, exponent)
+    with _own_lock:
+        _own_views[key] = view
+        while len(_own_views) > OWN_VIEW_CACHE:
+            _own_views.popitem(last=False)
+    return view
+
+
 def pair_covisibility(
     p0: np.ndarray,
     p1: np.ndarray,
     c0: np.ndarray,
     c1: np.ndarray,
     *,
+    p1_own: np.ndarray | None = None,
     exponent: float = HPR_EXPONENT,
     workers: int = 2,
 ) -> PairVisibility:
-    """Co-visibility of two clouds in one frame with sensor positions c0, c1 (four HPR runs)."""
-    runs = [(p0, c0), (p0, c1), (p1, c1), (p1, c0)]
+    """Co-visibility of two clouds in one frame with sensor positions c0, c1 (four HPR runs).
+
+    The run of P1 from its own sensor is rigid-invariant: given ``p1_own`` (the same points in P1's own
+    frame, sensor at the origin) it runs there, and both own-sensor runs come from a cache.
+    """
+    own1 = (lambda: own_view(p1_own, np.zeros(3), exponent)) if p1_own is not None else \
+        (lambda: hidden_point_removal(p1, c1, exponent))  # fmt: skip
+    runs = [lambda: own_view(p0, c0, exponent), lambda: hidden_point_removal(p0, c1, exponent), own1,
+            lambda: hidden_point_removal(p1, c0, exponent)]  # fmt: skip
     with ThreadPoolExecutor(max(1, workers)) as ex:  # qhull releases the GIL
-        views = list(ex.map(lambda pc: hidden_point_removal(pc[0], pc[1], exponent), runs))
+        views = list(ex.map(lambda run: run(), runs))
 
     return PairVisibility(
         mask0=_visible(len(p0), views[0]) & _visible(len(p0), views[1]),

@@ -165,7 +165,8 @@ def extract_pair_features(
     t_start = clock[0]
     pair = align_pair(target_pts, source_pts, T_target_source, sensor)
     lap("align")
-    vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, exponent=hpr_exponent, workers=workers)
+    p1_own = np.asarray(source_pts, np.float64)[pair.kept1, :3]
+    vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, p1_own=p1_own, exponent=hpr_exponent, workers=workers)
     lap("covisibility")
     s0, s1 = sample_covisible(vis, pair, n_samples, rng, workers)
     lap("fps")

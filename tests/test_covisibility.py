@@ -125,3 +125,23 @@ def test_matches_the_open3d_reference():
     np.testing.assert_array_equal(fast.mask1, ref.mask1)
     np.testing.assert_allclose(fast.score0, ref.score0, atol=1e-9)
     np.testing.assert_allclose(fast.score1, ref.score1, atol=1e-9)
+
+
+def test_own_sensor_runs_are_rigid_invariant_and_cached():
+    from fact.covisibility import _own_views, own_view
+    from fact.geometry import from_xyz_rpy, transform_points
+
+    rng = np.random.default_rng(4)
+    a, b = two_walls()
+    p1_own = np.vstack([a, b]) + rng.normal(scale=0.01, size=(len(a) + len(b), 3))
+    T = from_xyz_rpy(3.0, -1.0, 0.2, 0.01, -0.02, 0.7)
+    p0, p1, c1 = a + [0.0, 0.5, 0.0], transform_points(T, p1_own), T[:3, 3]
+    plain = pair_covisibility(p0, p1, np.zeros(3), c1)
+    _own_views.clear()
+    cached = pair_covisibility(p0, p1, np.zeros(3), c1, p1_own=p1_own)
+    assert len(_own_views) == 2  # both own-sensor runs stored
+    assert np.array_equal(plain.mask0, cached.mask0) and np.array_equal(plain.mask1, cached.mask1)
+    np.testing.assert_allclose(plain.score1, cached.score1, equal_nan=True)
+    again = pair_covisibility(p0, p1, np.zeros(3), c1, p1_own=p1_own)
+    assert len(_own_views) == 2 and np.array_equal(again.mask1, cached.mask1)
+    assert own_view(p1_own, np.zeros(3)) is own_view(p1_own.copy(), np.zeros(3))  # keyed by content: reused
