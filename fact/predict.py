@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import os
 from dataclasses import asdict, dataclass
@@ -13,7 +14,7 @@ import torch
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.geometry import CLASS_BOUNDS_M, pcr_class
+from fact.geometry import CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
 from fact.modelio import LoadedModel, load_model
 from fact.pair import PairFeatures, extract_pair_features
 from fact.scene import Edge, Scene
@@ -147,8 +148,14 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
     return out
 
 
-def predictions_json(model_name: str, preds: list[EdgePrediction | None], scene: Scene | None = None) -> dict:
-    """The predictions.json document; with ground truth, each edge also gets its true epsilon and class."""
+def predictions_json(
+    model_name: str, preds: list[EdgePrediction | None], scene: Scene | None = None, task: str = "pcr"
+) -> dict:
+    """The predictions.json document; with ground truth, each edge also gets its true epsilon (and PCR class).
+
+    A ``synthetic`` model's ten classes are CorAl levels, not epsilon intervals: the document then names the
+    levels (theta rad, e_d m) instead of class bounds and has no expected error or true class.
+    """
     rows = []
     for k, p in enumerate(preds):
         if p is None:
@@ -156,11 +163,18 @@ def predictions_json(model_name: str, preds: list[EdgePrediction | None], scene:
             rows.append({"target": e.target if e else None, "source": e.source if e else None, "error": "unscored"})
             continue
         row = asdict(p)
+        if task != "pcr" or not math.isfinite(row["expected_error_m"]):
+            row["expected_error_m"] = None
         if scene is not None and scene.gt_poses is not None:
             eps = scene.true_epsilon(scene.edges[k])
-            row["true_epsilon_m"], row["true_class"] = eps, int(pcr_class(eps))
+            row["true_epsilon_m"] = eps
+            if task == "pcr":
+                row["true_class"] = int(pcr_class(eps))
         rows.append(row)
-    return {"model": model_name, "class_bounds_m": list(CLASS_BOUNDS_M), "edges": rows}
+    head = (
+        {"class_bounds_m": list(CLASS_BOUNDS_M)} if task == "pcr" else {"levels": [list(x) for x in SYNTHETIC_LEVELS]}
+    )
+    return {"model": model_name, "task": task, **head, "edges": rows}
 
 
 def write_predictions(path: str | Path, doc: dict) -> Path:

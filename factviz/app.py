@@ -250,7 +250,10 @@ def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port
           block: bool = True) -> ViewerApp:  # fmt: skip
     """Open a scene folder in the viewer and serve it (until Ctrl-C when ``block``)."""
     t = time.perf_counter()
-    review = Review.open(root, Predictor(model, threads=1))  # one torch thread: 2 cores thrash with 2
+    predictor = Predictor(model, threads=1)  # one torch thread: 2 cores thrash with 2
+    if predictor.loaded.meta.get("task") != "pcr":
+        raise FactError(f"model {model!r} is a {predictor.loaded.meta.get('task')} model; the viewer needs a pcr one")
+    review = Review.open(root, predictor)
     app = ViewerApp(review, host=host, port=port)
     n_bad = sum(1 for s in review.states if s.prediction is not None and s.prediction.predicted_class >= 3)
     log(f"{review.scene.name}: {len(review.scene)} scans, {len(review)} edges, {len(review.unscored)} unscored, "

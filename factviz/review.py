@@ -102,6 +102,8 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
         return None, ""
     try:
         doc = json.loads(path.read_text())
+        if doc.get("task", "pcr") != "pcr":
+            raise ValueError(f"it holds {doc.get('task')} levels, not the five PCR classes")
         rows = doc["edges"]
         if [(r.get("target"), r.get("source")) for r in rows] != [e.key for e in scene.edges]:
             raise ValueError("its edges are not the scene's")

@@ -74,3 +74,12 @@ def test_predict_missing_model(tmp_path, scene, capsys):
     save_scene(scene, tmp_path / "s")
     assert run_app(app, "fact", ["predict", str(tmp_path / "s"), "--model", str(tmp_path / "none.pt")]) == 2
     assert "none.pt" in capsys.readouterr().err
+
+
+def test_synthetic_predictions_name_levels_not_class_bounds(scene):
+    p = summarise(np.full(10, 0.1), 0, 1, "odometry")
+    doc = predictions_json("synthetic", [p, None], scene, task="synthetic")
+    assert doc["task"] == "synthetic" and len(doc["levels"]) == 10 and "class_bounds_m" not in doc
+    row = doc["edges"][0]
+    assert row["expected_error_m"] is None and "true_class" not in row and row["true_epsilon_m"] >= 0
+    json.dumps(doc, allow_nan=False)  # valid JSON: no NaN
