@@ -165,3 +165,24 @@ def test_motion_guess_comes_from_a_good_neighbour():
     r = Review(scene, _preds(scene))
     assert np.array_equal(r._motion_guess(BAD, {BAD}), r.states[BAD - 1].edge.T)
     assert np.allclose(invert(r.states[BAD - 1].edge.T) @ r.states[BAD - 1].edge.T, np.eye(4))
+
+
+def test_reregister_recovers_a_perturbed_edge_of_real_scans():
+    from fact.scene import odometry_edges
+    from fact.sim.recipe import Recipe
+    from fact.sim.simulate import simulate_scans
+
+    rec = Recipe.model_validate({
+        "name": "rr", "seed": 3, "sensor": "hdl32", "world": {"style": "urban", "seed": 3, "length_m": 150},
+        "drive": {"speed_mps": 8, "n_scans": 2, "scan_every": 5}, "registration": {"loop_radius_m": 0},
+    })  # fmt: skip
+    s = simulate_scans(rec, progress=False)
+    s.edges = odometry_edges(s.gt_poses)
+    s.edges[0].T = s.edges[0].T @ from_xyz_rpy(0.3, -0.2, 0.0, 0.0, 0.0, 0.02)
+    r = Review(s)
+    assert r.true_epsilon(0) > 0.3
+    p = r.propose_reregister(0, "gicp")
+    assert r.true_epsilon(0, p.T) < 0.03 and p.fitness_after > p.fitness_before
+    assert p.prediction is None and p.error == "no model loaded"
+    r.apply(p)
+    assert r.states[0].status == "fixed" and r.states[0].action == "reregister" and r.true_epsilon(0) < 0.03
