@@ -6,9 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fact.geometry import N_CLASSES, class_label
-
-BAD_CLASS = 3  # epsilon >= 0.25 m
+from fact.geometry import BAD_CLASS, N_CLASSES, class_label
 
 
 def pcr_metrics(true: np.ndarray, pred: np.ndarray, p_bad: np.ndarray | None = None) -> dict:

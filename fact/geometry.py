@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 # Upper bounds of classes I0..I3 in metres; I4 is [0.50, inf).
 CLASS_BOUNDS_M: tuple[float, ...] = (0.03, 0.10, 0.25, 0.50)
 N_CLASSES = len(CLASS_BOUNDS_M) + 1
+BAD_CLASS = 3  # classes >= this are "bad" edges: epsilon >= 0.25 m
 
 # The CorAl-style synthetic task: class k is (theta, e_d) = (0.01 k rad, 0.1 k m), k = 0..9.
 SYNTHETIC_LEVELS: tuple[tuple[float, float], ...] = tuple((0.01 * k, 0.1 * k) for k in range(10))

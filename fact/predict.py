@@ -14,7 +14,7 @@ import torch
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.geometry import CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
+from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
 from fact.modelio import LoadedModel, load_model
 from fact.pair import PairFeatures, extract_pair_features
 from fact.scene import Edge, Scene
@@ -39,8 +39,8 @@ class EdgePrediction:
 
     @property
     def p_bad(self) -> float:
-        """Probability that epsilon >= 0.25 m (classes 3-4)."""
-        return float(sum(self.probabilities[3:]))
+        """Probability that epsilon >= 0.25 m (classes BAD_CLASS and up)."""
+        return float(sum(self.probabilities[BAD_CLASS:]))
 
 
 def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePrediction:

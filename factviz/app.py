@@ -20,7 +20,7 @@ import numpy as np
 from fact.errors import FactError
 from fact.predict import Predictor
 from factviz.overview import Overview, load_overview, share_voxels
-from factviz.review import Review
+from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
 
@@ -255,7 +255,7 @@ def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port
         raise FactError(f"model {model!r} is a {predictor.loaded.meta.get('task')} model; the viewer needs a pcr one")
     review = Review.open(root, predictor)
     app = ViewerApp(review, host=host, port=port)
-    n_bad = sum(1 for s in review.states if s.prediction is not None and s.prediction.predicted_class >= 3)
+    n_bad = sum(1 for s in review.states if flagged(s.prediction))
     log(f"{review.scene.name}: {len(review.scene)} scans, {len(review)} edges, {len(review.unscored)} unscored, "
         f"{n_bad} flagged; ready in {time.perf_counter() - t:.1f} s")  # fmt: skip
     log(f"open {app.url} in a browser")

@@ -31,14 +31,13 @@ from typing import Literal
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import invert, pcr_class, relative, rotation_angle
+from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.predict import EdgePrediction, Predictor, summarise
 from fact.scene import Edge, Scene, load_scene
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
 Status = Literal["unreviewed", "accepted", "fixed", "rejected"]
 RegisterMethod = Literal["gicp", "icp_p2l"]
-BAD_CLASS = 3  # classes >= this are "flagged" (epsilon >= 0.25 m)
 MOVED_M = 0.01  # an implied transform moved by more than this (translation + 10 m x angle) is affected
 
 
@@ -144,6 +143,7 @@ class Review:
         self._done: list[_Change] = []
         self._undone: list[_Change] = []
         self._seq = 0
+        self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
         if self.journal is not None:
             self._replay(self.journal.read())
@@ -295,8 +295,8 @@ class Review:
         if variant == "gt" and self.scene.gt_poses is None:
             raise FactError("the scene has no ground truth to fix edges with")
         with self.lock:  # choose under the lock, compute outside it, commit under it if nothing changed
-            todo = [k for k in self.queue(reviewed=False) if self.states[k].prediction is not None
-                    and self.states[k].prediction.predicted_class >= min_class and self.states[k].active]  # fmt: skip
+            todo = [k for k in self.queue(reviewed=False) if self.states[k].active
+                    and (p := self.states[k].prediction) is not None and p.predicted_class >= min_class]  # fmt: skip
             revisions = {k: self.states[k].revision for k in todo}
             guesses = {k: self._motion_guess(k, set(todo)) if self.states[k].edge.kind == "odometry"
                        else self.states[k].edge.T for k in todo}  # fmt: skip
@@ -424,8 +424,6 @@ class Review:
             self.journal.append(entry)
         return entry
 
-    _replaying = False
-
     def _restore(self, states: dict[int, EdgeState]) -> None:
         for k, s in states.items():
             self.states[k] = replace(s, revision=max(s.revision, self.states[k].revision + 1))
@@ -493,8 +491,5 @@ def _probs(p: EdgePrediction | None) -> list[float] | None:
 
 
 def flagged(pred: EdgePrediction | None) -> bool:
+    """Whether a prediction puts the edge in a bad class (epsilon >= 0.25 m)."""
     return pred is not None and pred.predicted_class >= BAD_CLASS
-
-
-def true_class(eps: float | None) -> int | None:
-    return None if eps is None else int(pcr_class(eps))

@@ -25,6 +25,7 @@ from factviz.draw import (
     scan_colors,
     world_heights,
 )
+from factviz.review import flagged
 
 MAP_COLOURS = ("height", "scan", "class of incoming edge")
 REVIEWED = {"all": None, "unreviewed": False, "reviewed": True}
@@ -287,11 +288,11 @@ class ClientView:
         current = next((lab for lab, k in self._label_edge.items() if k == self.selected), NO_CHOICE)
         self.queue_dd.options = (NO_CHOICE, *labels)
         self.queue_dd.value = current
-        flagged = sum(1 for k in q if (p := r.states[k].prediction) is not None and p.predicted_class >= 3)
+        n_flagged = sum(1 for k in q if flagged(r.states[k].prediction))
         rows = [f"| {n + 1} | {r.states[k].edge.target}→{r.states[k].edge.source} | {r.states[k].edge.kind} | "
                 f"{_cell(r.states[k].prediction)} | {r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
         self.queue_md.content = (
-            f"{len(q)} edges through the filters, {flagged} flagged (I3–I4), worst first\n\n"
+            f"{len(q)} edges through the filters, {n_flagged} flagged (I3–I4), worst first\n\n"
             "| # | edge | kind | class · P(≥I3) · H | status |\n|---|---|---|---|---|\n" + "\n".join(rows)
         )
 
