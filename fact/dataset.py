@@ -46,6 +46,7 @@ class BuildConfig:
     styles: tuple[str, ...] = STYLES
     sensors: tuple[str, ...] = SENSORS
     seed: int = 0
+    perturbed_per_pair: int = 1  # perturbed items per pair (pcr): more of them evens out the classes
     n_samples: int = 1024
     sinkhorn_max_points: int | None = (
         64  # Sinkhorn cap per side: ~1.8x faster pairs; effect measured in fact/pair.py notes
@@ -117,8 +118,13 @@ def _eps_target(k: int, rng: np.random.Generator) -> float:
     return float(rng.uniform(bounds[k], bounds[k + 1]))
 
 
-# Worker state: the current scene's scans, shared with forked workers.
+# Worker state: the current scene's scans, handed to each (spawned) worker once per scene.
 _SCENE: dict = {}
+
+
+def _init_worker(state: dict) -> None:
+    _SCENE.clear()
+    _SCENE.update(state)
 
 
 def _item(args: tuple) -> Sample | None:
@@ -167,12 +173,17 @@ def _odometry(scans, sensor, method: str, start: np.ndarray) -> np.ndarray:
 
 def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
     """(key, target, source, kind, seed) of every item of one scene."""
-    kinds = ("odometry", "perturbed") if cfg.task == "pcr" else ("synthetic",)
+    if cfg.task == "pcr":  # (kind, key suffix): the first perturbed item keeps the plain key
+        kinds = [("odometry", "odometry")] + [
+            ("perturbed", f"perturbed{n or ''}") for n in range(cfg.perturbed_per_pair)
+        ]
+    else:
+        kinds = [("synthetic", "synthetic")]
     items = []
     for gap in cfg.gaps:
         for i in range(n_scans - gap):
-            for kind in kinds:
-                key = f"{scene_id}:{i}-{i + gap}:{kind}"
+            for kind, suffix in kinds:
+                key = f"{scene_id}:{i}-{i + gap}:{suffix}"
                 items.append(
                     (key, i, i + gap, kind, int(np.frombuffer(key.encode(), np.uint8).sum()) * 7919 + cfg.seed)
                 )
@@ -187,7 +198,8 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
 
     meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
-    ctx = mp.get_context("fork")
+    # Spawned, not forked: a child forked from a process that has run OpenMP (small_gicp, torch) can hang.
+    ctx = mp.get_context("spawn")
     with ShardWriter(out, meta) as writer:
         for k in tqdm(range(cfg.n_scenes), desc="scenes", unit="scene", disable=not progress):
             rec = scene_recipe(cfg, k)
@@ -197,12 +209,12 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
             scene = simulate_scans(rec, progress=False)
             sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
             odo = None
-            if cfg.task == "pcr":  # in a child: OpenMP used in this process would hang the forked workers
+            if cfg.task == "pcr":
                 with ctx.Pool(1) as pool:
                     odo = pool.apply(_odometry, (list(scene.scans), sensor, method, scene.gt_poses[0]))
-            _SCENE.update(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
-                          odometry=odo, method=method)  # fmt: skip
-            with ctx.Pool(cfg.workers) as pool:
+            state = dict(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
+                         odometry=odo, method=method)  # fmt: skip
+            with ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(state,)) as pool:
                 bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
                 for it, sample in zip(items, pool.imap(_item, items, chunksize=2)):
                     if sample is None:

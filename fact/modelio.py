@@ -7,7 +7,9 @@ feature_names, trained_on, metrics}. Shipped weights live in ``fact/models/{pcr,
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import io
 import math
 import os
 from dataclasses import dataclass, field
@@ -37,6 +39,7 @@ class LoadedModel:
     feature_names: list[str]
     class_bounds_m: tuple[float, ...]
     meta: dict = field(default_factory=dict)
+    model_id: str = ""  # first 12 hex digits of the weights file's sha256 ("" when not loaded from a file)
 
     @property
     def n_classes(self) -> int:
@@ -146,7 +149,8 @@ def load_model(
         shipped = sorted(q.stem for q in MODELS_DIR.glob("*.pt"))
         raise FactError(f"no such weights file (shipped models: {', '.join(shipped) or 'none'})", path)
     try:
-        d = torch.load(path, map_location=device, weights_only=True)
+        raw = path.read_bytes()
+        d = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
     except Exception as exc:  # unpickling errors have many types; the message says which
         raise FactError(f"cannot read model weights ({type(exc).__name__}: {str(exc).splitlines()[0]})", path) from None
     if not isinstance(d, dict):
@@ -161,4 +165,5 @@ def load_model(
         raise FactError(f"weights do not fit the network: {str(exc).splitlines()[0]}", path) from None
     model.to(device).eval()
     meta = {k: v for k, v in d.items() if k != "state_dict"}
-    return LoadedModel(model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta)
+    model_id = hashlib.sha256(raw).hexdigest()[:12]
+    return LoadedModel(model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta, model_id)

@@ -66,6 +66,11 @@ class Predictor:
             torch.set_num_threads(threads)
 
     @property
+    def model_id(self) -> str:
+        """Hash of the weights file: tells predictions of two versions of one model name apart."""
+        return self.loaded.model_id
+
+    @property
     def n_points(self) -> int:
         return self.loaded.config.npoints
 
@@ -149,7 +154,11 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
 
 
 def predictions_json(
-    model_name: str, preds: list[EdgePrediction | None], scene: Scene | None = None, task: str = "pcr"
+    model_name: str,
+    preds: list[EdgePrediction | None],
+    scene: Scene | None = None,
+    task: str = "pcr",
+    model_id: str = "",
 ) -> dict:
     """The predictions.json document; with ground truth, each edge also gets its true epsilon (and PCR class).
 
@@ -174,7 +183,16 @@ def predictions_json(
     head = (
         {"class_bounds_m": list(CLASS_BOUNDS_M)} if task == "pcr" else {"levels": [list(x) for x in SYNTHETIC_LEVELS]}
     )
-    return {"model": model_name, "task": task, **head, "edges": rows}
+    return {"model": model_name, "model_id": model_id, "task": task, **head, "edges": rows}
+
+
+def predictions_model_id(path: str | Path) -> str | None:
+    """The model_id a predictions file was made with ("" for files older than the field; None: unreadable)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+        return str(doc.get("model_id", "")) if isinstance(doc, dict) else None
+    except (OSError, ValueError):
+        return None
 
 
 def write_predictions(path: str | Path, doc: dict) -> Path:

@@ -57,13 +57,18 @@ def demo(
 
     root = cached_scene(DEMO_RECIPE, cache)
     typer.echo(f"demo scene ready: {root}")
-    if (MODELS_DIR / "pcr.pt").exists() and not (root / "predictions.json").exists():
-        from fact.predict import Predictor, predict_scene, predictions_json, write_predictions
-        from fact.scene import load_scene
+    if (MODELS_DIR / "pcr.pt").exists():
+        from fact.predict import Predictor, predict_scene, predictions_json, predictions_model_id, write_predictions
 
-        scene = load_scene(root)
         predictor = Predictor("pcr")
-        write_predictions(root / "predictions.json", predictions_json("pcr", predict_scene(scene, predictor), scene))
+        if predictions_model_id(root / "predictions.json") != predictor.model_id:  # missing, or another version's
+            from fact.scene import load_scene
+
+            scene = load_scene(root)
+            preds = predict_scene(scene, predictor)
+            write_predictions(
+                root / "predictions.json", predictions_json("pcr", preds, scene, model_id=predictor.model_id)
+            )
     if (root / "predictions.json").exists():
         typer.echo(f"predictions: {root / 'predictions.json'}")
     if not no_viewer:

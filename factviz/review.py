@@ -154,6 +154,14 @@ class Review:
         root = Path(root)
         scene = load_scene(root)
         preds, name = read_predictions(root / "predictions.json", scene)
+        if preds is not None and predictor is not None and predictor.model_id:
+            from fact.predict import predictions_model_id
+
+            made_by = predictions_model_id(root / "predictions.json")
+            if made_by != predictor.model_id:
+                warnings.warn(f"{root / 'predictions.json'} was made by another version of the model "
+                              f"({made_by or 'unknown'}, loaded {predictor.model_id}); re-run `fact predict` "
+                              "to refresh the scores", stacklevel=2)  # fmt: skip
         return cls(scene, preds, root=root, predictor=predictor, model_name=name)
 
     # ---- reading -------------------------------------------------------------------------------
@@ -387,7 +395,10 @@ class Review:
                 if self.original[k].prediction is None:
                     self.original[k].prediction = p
         if self.root is not None and self.predictor is not None and not any(s.revision for s in self.states):
-            write_predictions(self.root / "predictions.json", predictions_json(self.predictor.name, preds, self.scene))
+            write_predictions(
+                self.root / "predictions.json",
+                predictions_json(self.predictor.name, preds, self.scene, model_id=self.predictor.model_id),
+            )
         self._notify()
 
     # ---- internals -------------------------------------------------------------------------------

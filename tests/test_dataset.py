@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fact.dataset import BuildConfig, _eps_target, build_dataset, perturbation_for_epsilon
+from fact.dataset import BuildConfig, _eps_target, build_dataset, perturbation_for_epsilon, scene_items
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, epsilon, pcr_class
 from fact.shards import load_shard, read_meta, shard_files
 
@@ -47,3 +47,13 @@ def test_tiny_build_writes_odometry_and_perturbed_items(tmp_path):
     assert z["coords"].shape[1:] == (256, 3) and z["features"].shape[1:] == (256, 8)
     assert (pcr_class(z["eps"]) == z["label"]).all()
     assert read_meta(tmp_path / "shards").task == "pcr"
+
+
+def test_more_perturbed_items_per_pair_get_their_own_keys_and_seeds():
+    one = scene_items(BuildConfig(gaps=(1,)), "s", 3)
+    three = scene_items(BuildConfig(gaps=(1,), perturbed_per_pair=3), "s", 3)
+    assert [it[0] for it in one] == ["s:0-1:odometry", "s:0-1:perturbed", "s:1-2:odometry", "s:1-2:perturbed"]
+    assert [it[0] for it in three[:4]] == ["s:0-1:odometry", "s:0-1:perturbed", "s:0-1:perturbed1", "s:0-1:perturbed2"]
+    assert [it[3] for it in three[:4]] == ["odometry", "perturbed", "perturbed", "perturbed"]
+    assert len({it[4] for it in three}) == len(three)  # each item draws its own perturbation
+    assert set(one) <= set(three)  # a build with more items per pair extends one with fewer

@@ -1,5 +1,6 @@
 """Prediction API and `fact predict` with an (untrained) model: shapes, JSON document, ground-truth columns."""
 
+import hashlib
 import json
 
 import numpy as np
@@ -12,7 +13,7 @@ from fact.features import FEATURE_NAMES
 from fact.geometry import CLASS_BOUNDS_M
 from fact.model import ModelConfig, build_model
 from fact.modelio import save_model
-from fact.predict import CLASS_EPS_M, Predictor, predict_scene, predictions_json, summarise
+from fact.predict import CLASS_EPS_M, Predictor, predict_scene, predictions_json, predictions_model_id, summarise
 from fact.scene import odometry_edges, save_scene
 from fact.sim.recipe import Recipe
 from fact.sim.simulate import simulate_scans
@@ -68,6 +69,11 @@ def test_predict_cli(weights, scene, tmp_path):
     assert run_app(app, "fact", ["predict", str(tmp_path / "s"), "--model", str(weights)]) == 0
     doc = json.loads((tmp_path / "s" / "predictions.json").read_text())
     assert doc["model"] == str(weights) and len(doc["edges"]) == 2
+    # The file names the exact weights it came from: the sha256 of the file, so that a retrained model's
+    # scores are not mistaken for an older version's.
+    assert doc["model_id"] == hashlib.sha256(weights.read_bytes()).hexdigest()[:12]
+    assert predictions_model_id(tmp_path / "s" / "predictions.json") == doc["model_id"]
+    assert predictions_model_id(tmp_path / "missing.json") is None
 
 
 def test_predict_missing_model(tmp_path, scene, capsys):
