@@ -17,6 +17,7 @@ both sensors appear. Items are keyed ``scene:target-source:source``; a restarted
 
 from __future__ import annotations
 
+import hashlib
 import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
@@ -171,6 +172,15 @@ def _odometry(scans, sensor, method: str, start: np.ndarray) -> np.ndarray:
     return estimate_odometry(scans, sensor, method, start_pose=start, progress=False)[0]
 
 
+def item_seed(key: str, seed: int) -> int:
+    """A seed of its own for every item key (stable across runs and machines).
+
+    Shards built before session 3 (pcr_v2, pcr_v3) used the byte sum of the key, under which about half of a
+    scene's items shared a seed with another (e.g. pairs 1-12 and 2-11) and drew the same perturbation.
+    """
+    return int.from_bytes(hashlib.sha256(f"{seed}:{key}".encode()).digest()[:8], "little")
+
+
 def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
     """(key, target, source, kind, seed) of every item of one scene."""
     if cfg.task == "pcr":  # (kind, key suffix): the first perturbed item keeps the plain key
@@ -184,9 +194,7 @@ def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
         for i in range(n_scans - gap):
             for kind, suffix in kinds:
                 key = f"{scene_id}:{i}-{i + gap}:{suffix}"
-                items.append(
-                    (key, i, i + gap, kind, int(np.frombuffer(key.encode(), np.uint8).sum()) * 7919 + cfg.seed)
-                )
+                items.append((key, i, i + gap, kind, item_seed(key, cfg.seed)))
     return items
 
 

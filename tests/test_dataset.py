@@ -56,4 +56,6 @@ def test_more_perturbed_items_per_pair_get_their_own_keys_and_seeds():
     assert [it[0] for it in three[:4]] == ["s:0-1:odometry", "s:0-1:perturbed", "s:0-1:perturbed1", "s:0-1:perturbed2"]
     assert [it[3] for it in three[:4]] == ["odometry", "perturbed", "perturbed", "perturbed"]
     assert len({it[4] for it in three}) == len(three)  # each item draws its own perturbation
+    big = scene_items(BuildConfig(perturbed_per_pair=2), "pcr-2-011-mixed-hdl64", 24)
+    assert len({it[4] for it in big}) == len(big)
     assert set(one) <= set(three)  # a build with more items per pair extends one with fewer
