@@ -81,11 +81,14 @@ class Predictor:
                                      n_samples=settings.get("n_samples", 1024),
                                      sinkhorn_max_points=settings.get("sinkhorn_max_points"))  # fmt: skip
 
-    @torch.no_grad()
     def probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
         """(n, n_classes) class probabilities of featurised pairs."""
-        coords = torch.from_numpy(np.stack([f.coords for f in feats]))
-        x = torch.from_numpy(np.stack([f.features for f in feats]))
+        return self.input_probabilities(np.stack([f.coords for f in feats]), np.stack([f.features for f in feats]))
+
+    @torch.no_grad()
+    def input_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """(n, n_classes) class probabilities of network inputs: coords (n, 2m, 3), features (n, 2m, 8)."""
+        coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
         n_all, n = coords.shape[1], self.n_points
         model = self.loaded.model
         if n >= n_all:
@@ -150,6 +153,52 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
                 callback(k + 1, len(edges))
     flush()
     _JOB.clear()
+    return out
+
+
+def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = None, progress: bool = True):
+    """Network inputs of every edge: coords (E, 2m, 3), features (E, 2m, 8) and a mask of the scorable edges.
+
+    With ``cache`` (a folder) they are kept in a file named for the scene, the model's feature settings and
+    the edges' estimates, so that evaluating another model with the same feature settings skips extraction.
+    """
+    from fact.shards import config_hash
+
+    settings = predictor.loaded.meta.get("feature_settings") or {}
+    key = config_hash({"settings": settings, "seed": predictor.seed, "edges": [e.key for e in scene.edges],
+                       "T": np.round([e.T for e in scene.edges], 9).tolist()})  # fmt: skip
+    path = Path(cache) / f"{scene.name}-{key}.npz" if cache is not None else None
+    if path is not None and path.is_file():
+        z = np.load(path)
+        return z["coords"], z["features"], z["ok"]
+    m = 2 * settings.get("n_samples", 1024)
+    coords = np.zeros((len(scene.edges), m, 3), np.float32)
+    feats = np.zeros((len(scene.edges), m, 8), np.float32)
+    ok = np.zeros(len(scene.edges), bool)
+    _JOB.update(scene=scene, edges=scene.edges, predictor=predictor)
+    with mp.get_context("fork").Pool(min(2, os.cpu_count() or 1)) as pool:
+        jobs = pool.imap(_features_job, range(len(scene.edges)))
+        for k, f in enumerate(tqdm(jobs, total=len(scene.edges), desc="features", unit="edge", disable=not progress)):
+            if f is not None:
+                coords[k], feats[k], ok[k] = f.coords, f.features, True
+    _JOB.clear()
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez(tmp, coords=coords, features=feats, ok=ok)
+        os.replace(tmp, path)
+    return coords, feats, ok
+
+
+def predict_inputs(scene: Scene, predictor: Predictor, coords, feats, ok, batch: int = 8) -> list[EdgePrediction | None]:
+    """Predictions of every edge from its network inputs (None where unscorable)."""
+    out: list[EdgePrediction | None] = [None] * len(scene.edges)
+    idx = np.flatnonzero(ok)
+    for a in range(0, len(idx), batch):
+        ks = idx[a : a + batch]
+        for k, p in zip(ks, predictor.input_probabilities(coords[ks], feats[ks])):
+            e = scene.edges[k]
+            out[k] = summarise(p, e.target, e.source, e.kind)
     return out
 
 

@@ -13,7 +13,16 @@ from fact.features import FEATURE_NAMES
 from fact.geometry import CLASS_BOUNDS_M
 from fact.model import ModelConfig, build_model
 from fact.modelio import save_model
-from fact.predict import CLASS_EPS_M, Predictor, predict_scene, predictions_json, predictions_model_id, summarise
+from fact.predict import (
+    CLASS_EPS_M,
+    Predictor,
+    predict_inputs,
+    predict_scene,
+    predictions_json,
+    predictions_model_id,
+    scene_inputs,
+    summarise,
+)
 from fact.scene import odometry_edges, save_scene
 from fact.sim.recipe import Recipe
 from fact.sim.simulate import simulate_scans
@@ -89,3 +98,16 @@ def test_synthetic_predictions_name_levels_not_class_bounds(scene):
     row = doc["edges"][0]
     assert row["expected_error_m"] is None and "true_class" not in row and row["true_epsilon_m"] >= 0
     json.dumps(doc, allow_nan=False)  # valid JSON: no NaN
+
+
+def test_cached_scene_inputs_give_the_same_predictions(weights, scene, tmp_path):
+    pred = Predictor(weights)
+    direct = predict_scene(scene, pred, progress=False)
+    first = scene_inputs(scene, pred, tmp_path / "cache", progress=False)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
+    again = scene_inputs(scene, pred, tmp_path / "cache", progress=False)  # read back, not recomputed
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    cached = predict_inputs(scene, pred, *again)
+    for d, c in zip(direct, cached):
+        assert c.probabilities == pytest.approx(d.probabilities, abs=1e-6)
