@@ -47,10 +47,11 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check fact factviz tests scripts
 
 # Held-out simulated scenes (scenes/eval/*.yaml and the demo), simulated once into the cache, scored by the
-# shipped model against their ground truth: eval/report.json and eval/confusion.png.
+# shipped model against their ground truth: eval/report.json and eval/confusion.png (features cached in
+# eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
 EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) scenes/demo.yaml
 eval: $(STAMP)
-	$(VENV)/bin/fact eval $$(for r in $(EVAL_RECIPES); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done) --out eval
+	$(VENV)/bin/fact eval $$(for r in $(EVAL_RECIPES); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done) --out eval --features eval/features $(EVAL_ARGS)
 
 # The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
