@@ -130,7 +130,6 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
     """Score edges (default all) of a scene, features in parallel over the cores; None where unscorable."""
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
-    _JOB.update(scene=scene, edges=edges, predictor=predictor)
     out: list[EdgePrediction | None] = [None] * len(edges)
     pending: list[tuple[int, PairFeatures]] = []
 
@@ -141,9 +140,8 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
                 out[k] = summarise(p, edges[k].target, edges[k].source, edges[k].kind)
             pending.clear()
 
-    ctx = mp.get_context("fork")
-    with ctx.Pool(workers) as pool, tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
-        for k, f in enumerate(pool.imap(_features_job, range(len(edges)))):
+    with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
+        for k, f in enumerate(edge_features(scene, predictor, edges, workers)):
             if f is not None:
                 pending.append((k, f))
             if len(pending) >= batch:
@@ -152,8 +150,17 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
             if callback is not None:
                 callback(k + 1, len(edges))
     flush()
-    _JOB.clear()
     return out
+
+
+def edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int):
+    """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers."""
+    _JOB.update(scene=scene, edges=edges, predictor=predictor)
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            yield from pool.imap(_features_job, range(len(edges)))
+    finally:
+        _JOB.clear()
 
 
 def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = None, progress: bool = True):
@@ -175,13 +182,10 @@ def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = 
     coords = np.zeros((len(scene.edges), m, 3), np.float32)
     feats = np.zeros((len(scene.edges), m, 8), np.float32)
     ok = np.zeros(len(scene.edges), bool)
-    _JOB.update(scene=scene, edges=scene.edges, predictor=predictor)
-    with mp.get_context("fork").Pool(min(2, os.cpu_count() or 1)) as pool:
-        jobs = pool.imap(_features_job, range(len(scene.edges)))
-        for k, f in enumerate(tqdm(jobs, total=len(scene.edges), desc="features", unit="edge", disable=not progress)):
-            if f is not None:
-                coords[k], feats[k], ok[k] = f.coords, f.features, True
-    _JOB.clear()
+    jobs = edge_features(scene, predictor, scene.edges, min(2, os.cpu_count() or 1))
+    for k, f in enumerate(tqdm(jobs, total=len(scene.edges), desc="features", unit="edge", disable=not progress)):
+        if f is not None:
+            coords[k], feats[k], ok[k] = f.coords, f.features, True
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp.npz")
@@ -190,7 +194,9 @@ def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = 
     return coords, feats, ok
 
 
-def predict_inputs(scene: Scene, predictor: Predictor, coords, feats, ok, batch: int = 8) -> list[EdgePrediction | None]:
+def predict_inputs(
+    scene: Scene, predictor: Predictor, coords, feats, ok, batch: int = 8
+) -> list[EdgePrediction | None]:
     """Predictions of every edge from its network inputs (None where unscorable)."""
     out: list[EdgePrediction | None] = [None] * len(scene.edges)
     idx = np.flatnonzero(ok)
