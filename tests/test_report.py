@@ -2,6 +2,8 @@
 
 import csv
 import json
+import warnings
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -217,3 +219,20 @@ def test_cli_missing_scene_is_one_line(tmp_path, capsys):
     assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert err.startswith("factviz: error:") and "scene.yaml" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_opening_scores_of_another_model_version_warns(tmp_path):
+    root = save_scene(_scene(), tmp_path / "scene")
+    scene = _scene()
+    doc = predictions_json("pcr", _preds(scene), scene, model_id="aaaaaaaaaaaa")
+    write_predictions(root / "predictions.json", doc)
+    same, other = (
+        SimpleNamespace(name="pcr", model_id="aaaaaaaaaaaa"),
+        SimpleNamespace(name="pcr", model_id="bbbbbbbbbbbb"),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Review.open(root, predictor=same)
+    with pytest.warns(UserWarning, match="another version of the model"):
+        review = Review.open(root, predictor=other)
+    assert not review.unscored  # the scores are kept (and shown), only flagged as older
