@@ -158,3 +158,11 @@ def test_recipe_with_a_trajectory_file(tmp_path):
     assert poses.shape == (4, 4, 4)
     np.testing.assert_allclose(poses[:, :2, 3], traj[:4, :2, 3])
     np.testing.assert_allclose(poses[:, 2, 3], world.ground_height(traj[:4, :2, 3]) + 1.8)
+    # The scene cache is keyed by the trajectory's content too: an edited trajectory is a new scene.
+    from fact.sim.cache import recipe_digest
+
+    before = recipe_digest(tmp_path / "r.yaml")
+    write_kitti_poses(tmp_path / "traj.txt", traj)  # rewritten, same content
+    assert recipe_digest(tmp_path / "r.yaml") == before  # same content, same key
+    write_kitti_poses(tmp_path / "traj.txt", np.stack([from_xyz_rpy(21.0 + 2 * i, 0, 0, 0, 0, 0) for i in range(5)]))
+    assert recipe_digest(tmp_path / "r.yaml") != before

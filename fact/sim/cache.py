@@ -12,8 +12,14 @@ DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact
 
 
 def recipe_digest(recipe_path: Path) -> str:
-    """Short content hash of a recipe file (a changed recipe gives a new cached scene)."""
-    return hashlib.sha256(Path(recipe_path).read_bytes()).hexdigest()[:10]
+    """Short content hash of a recipe file and of the trajectory file it names (a change gives a new scene)."""
+    from fact.sim.recipe import load_recipe
+
+    h = hashlib.sha256(Path(recipe_path).read_bytes())
+    trajectory = load_recipe(recipe_path).drive.trajectory
+    if trajectory is not None:
+        h.update(Path(trajectory).read_bytes())
+    return h.hexdigest()[:10]
 
 
 def cached_scene(recipe_path: str | Path, cache: str | Path | None = None) -> Path:
