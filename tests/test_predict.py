@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
+from simdrive import urban_drive
 
 from fact.cli import app
 from fact.cliutil import run_app
@@ -23,9 +24,7 @@ from fact.predict import (
     scene_inputs,
     summarise,
 )
-from fact.scene import odometry_edges, save_scene
-from fact.sim.recipe import Recipe
-from fact.sim.simulate import simulate_scans
+from fact.scene import save_scene
 
 
 @pytest.fixture(scope="module")
@@ -40,12 +39,7 @@ def weights(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def scene():
-    rec = Recipe.model_validate({
-        "name": "p", "seed": 1, "sensor": "hdl32", "world": {"style": "urban", "seed": 1, "length_m": 150},
-        "drive": {"speed_mps": 8, "n_scans": 3, "scan_every": 5}, "registration": {"loop_radius_m": 0},
-    })  # fmt: skip
-    s = simulate_scans(rec, progress=False)
-    s.edges = odometry_edges(s.poses)
+    s = urban_drive("p", seed=1, n_scans=3)
     s.edges[1].T[:3, 3] += [0.4, 0.0, 0.0]  # a bad edge: 0.4 m
     return s
 

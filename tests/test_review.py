@@ -168,16 +168,9 @@ def test_motion_guess_comes_from_a_good_neighbour():
 
 
 def test_reregister_recovers_a_perturbed_edge_of_real_scans():
-    from fact.scene import odometry_edges
-    from fact.sim.recipe import Recipe
-    from fact.sim.simulate import simulate_scans
+    from simdrive import urban_drive
 
-    rec = Recipe.model_validate({
-        "name": "rr", "seed": 3, "sensor": "hdl32", "world": {"style": "urban", "seed": 3, "length_m": 150},
-        "drive": {"speed_mps": 8, "n_scans": 2, "scan_every": 5}, "registration": {"loop_radius_m": 0},
-    })  # fmt: skip
-    s = simulate_scans(rec, progress=False)
-    s.edges = odometry_edges(s.gt_poses)
+    s = urban_drive("rr", seed=3, n_scans=2)
     s.edges[0].T = s.edges[0].T @ from_xyz_rpy(0.3, -0.2, 0.0, 0.0, 0.0, 0.02)
     r = Review(s)
     assert r.true_epsilon(0) > 0.3
