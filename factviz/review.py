@@ -95,10 +95,11 @@ def _moved(A: np.ndarray, B: np.ndarray) -> bool:
     return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D)) > MOVED_M
 
 
-def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | None] | None, str]:
-    """Predictions and model name from predictions.json if it is for this scene's edges (else None, with a warning)."""
+def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | None] | None, str, str]:
+    """Predictions, model name and model_id from predictions.json if it is for this scene's edges (else None, with
+    a warning)."""
     if not path.is_file():
-        return None, ""
+        return None, "", ""
     try:
         doc = json.loads(path.read_text())
         if doc.get("task", "pcr") != "pcr":
@@ -108,10 +109,10 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
             raise ValueError("its edges are not the scene's")
     except (ValueError, KeyError, TypeError) as exc:
         warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", stacklevel=2)
-        return None, ""
+        return None, "", ""
     preds = [summarise(r["probabilities"], e.target, e.source, e.kind) if "probabilities" in r else None
              for r, e in zip(rows, scene.edges)]  # fmt: skip
-    return preds, str(doc.get("model", ""))
+    return preds, str(doc.get("model", "")), str(doc.get("model_id", ""))
 
 
 class Review:
@@ -153,15 +154,11 @@ class Review:
         """A scene folder with its predictions.json (when it matches) and its journal replayed."""
         root = Path(root)
         scene = load_scene(root)
-        preds, name = read_predictions(root / "predictions.json", scene)
-        if preds is not None and predictor is not None and predictor.model_id:
-            from fact.predict import predictions_model_id
-
-            made_by = predictions_model_id(root / "predictions.json")
-            if made_by != predictor.model_id:
-                warnings.warn(f"{root / 'predictions.json'} was made by another version of the model "
-                              f"({made_by or 'unknown'}, loaded {predictor.model_id}); re-run `fact predict` "
-                              "to refresh the scores", stacklevel=2)  # fmt: skip
+        preds, name, made_by = read_predictions(root / "predictions.json", scene)
+        if preds is not None and predictor is not None and predictor.model_id not in ("", made_by):
+            warnings.warn(f"{root / 'predictions.json'} was made by another version of the model "
+                          f"({made_by or 'unknown'}, loaded {predictor.model_id}); re-run `fact predict` "
+                          "to refresh the scores", stacklevel=2)  # fmt: skip
         return cls(scene, preds, root=root, predictor=predictor, model_name=name)
 
     # ---- reading -------------------------------------------------------------------------------
