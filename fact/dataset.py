@@ -50,7 +50,7 @@ class BuildConfig:
     perturbed_per_pair: int = 1  # perturbed items per pair (pcr): more of them evens out the classes
     n_samples: int = 1024
     sinkhorn_max_points: int | None = (
-        64  # Sinkhorn cap per side: ~1.8x faster pairs; effect measured in fact/pair.py notes
+        64  # Sinkhorn cap per side: ~1.8x faster pairs; its effect on the values: docs/MODEL_CARD.md
     )
     workers: int = 2
 
