@@ -13,7 +13,8 @@ def pcr_metrics(true: np.ndarray, pred: np.ndarray, p_bad: np.ndarray | None = N
     """Exact and within-one accuracy, confusion matrix, and detection of epsilon >= 0.25 m edges.
 
     Detection uses the predicted class (>= 3) and, when ``p_bad`` (P(class >= 3)) is given, also the best
-    recall reachable at precision >= 0.9 over thresholds on p_bad.
+    recall reachable at precision >= 0.9 over thresholds on p_bad. A figure with nothing to count (recall
+    without bad edges) is None, so that the report stays valid JSON.
     """
     true, pred = np.asarray(true, int), np.asarray(pred, int)
     cm = np.zeros((N_CLASSES, N_CLASSES), np.int64)
@@ -22,11 +23,11 @@ def pcr_metrics(true: np.ndarray, pred: np.ndarray, p_bad: np.ndarray | None = N
     tp = int((bad & flagged).sum())
     out = {
         "n": len(true),
-        "accuracy": float((true == pred).mean()) if len(true) else float("nan"),
-        "within_one": float((np.abs(true - pred) <= 1).mean()) if len(true) else float("nan"),
+        "accuracy": float((true == pred).mean()) if len(true) else None,
+        "within_one": float((np.abs(true - pred) <= 1).mean()) if len(true) else None,
         "confusion": cm.tolist(),
-        "bad_recall": tp / bad.sum() if bad.any() else float("nan"),
-        "bad_precision": tp / flagged.sum() if flagged.any() else float("nan"),
+        "bad_recall": tp / int(bad.sum()) if bad.any() else None,
+        "bad_precision": tp / int(flagged.sum()) if flagged.any() else None,
         "n_bad": int(bad.sum()),
     }
     if p_bad is not None and bad.any():

@@ -13,6 +13,9 @@ def test_pcr_metrics_by_hand():
     assert m["confusion"][2][4] == 1 and sum(map(sum, m["confusion"])) == 7
     # bad = true >= 3: indices 4, 5, 6; flagged = pred >= 3: indices 3, 4, 5 -> tp 2
     assert m["bad_recall"] == pytest.approx(2 / 3) and m["bad_precision"] == pytest.approx(2 / 3)
+    # Nothing to count: None (valid JSON), not NaN.
+    good = pcr_metrics(np.array([0, 1]), np.array([0, 0]))
+    assert good["bad_recall"] is None and good["bad_precision"] is None and good["accuracy"] == 0.5
 
 
 def test_recall_at_precision():

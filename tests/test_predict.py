@@ -105,3 +105,16 @@ def test_cached_scene_inputs_give_the_same_predictions(weights, scene, tmp_path)
     cached = predict_inputs(scene, pred, *again)
     for d, c in zip(direct, cached):
         assert c.probabilities == pytest.approx(d.probabilities, abs=1e-6)
+
+
+def test_eval_cli_reports_every_edge(weights, scene, tmp_path):
+    save_scene(scene, tmp_path / "s")
+    args = ["eval", str(tmp_path / "s"), "--model", str(weights), "--out", str(tmp_path / "ev")]
+    assert run_app(app, "fact", [*args, "--features", str(tmp_path / "cache")]) == 0
+    doc = json.loads((tmp_path / "ev" / "report.json").read_text())  # strict JSON: no NaN
+    rows = doc["scenes"][str(tmp_path / "s")]["edges"]
+    assert [(r["target"], r["source"], r["true_class"]) for r in rows] == [(0, 1, 0), (1, 2, 3)]
+    assert rows[1]["true_epsilon_m"] == pytest.approx(0.4, rel=1e-6)
+    hits = np.mean([r["true_class"] == r["predicted_class"] for r in rows])
+    assert doc["all"]["n"] == 2 and doc["all"]["accuracy"] == pytest.approx(hits) and doc["all"]["n_bad"] == 1
+    assert doc["model_id"] == Predictor(weights).model_id and (tmp_path / "ev" / "confusion.png").is_file()
