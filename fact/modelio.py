@@ -46,6 +46,26 @@ class LoadedModel:
         """Number of classes the network predicts (or maps its regressed epsilon into)."""
         return self.config.n_classes
 
+    @property
+    def class_prior(self) -> np.ndarray | None:
+        """The training set's class shares when training balanced the classes (see with_prior), else None."""
+        prior = self.meta.get("class_prior")
+        return None if prior is None else np.asarray(prior, np.float64)
+
+
+def with_prior(probs: np.ndarray, prior: np.ndarray | None) -> np.ndarray:
+    """Class probabilities (n, C) under the class prior ``prior`` (C,): p_c prior_c, renormalised.
+
+    A network trained with balanced classes (inverse-frequency loss weights, or a balancing sampler)
+    outputs posteriors for equally likely classes; weighting them by the training set's class shares
+    gives the posteriors for the data's own mix (on the session-4 validation and held-out scenes: more
+    exact hits, the same within-one accuracy). None leaves ``probs`` as they are.
+    """
+    if prior is None:
+        return probs
+    q = np.asarray(probs, np.float64) * prior
+    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
+
 
 def _plain(x: Any) -> Any:
     """x with paths, tuples, numpy values turned into plain str, lists and numbers (weights_only safe)."""
@@ -100,6 +120,11 @@ def validate_meta(d: dict, *, feature_names: list[str] | None = None, source: st
     expected = feature_names if feature_names is not None else expected_feature_names()
     if expected is not None and names != list(expected):
         raise fail(f"trained on features {names}, but this version computes {list(expected)}")
+    prior = d.get("class_prior")
+    if prior is not None:
+        p = np.asarray(prior, np.float64)
+        if config.head != "classification" or p.shape != (config.n_classes,) or not (np.isfinite(p) & (p > 0)).all():
+            raise fail(f"class_prior {list(prior)} is not one positive value per class of a classification head")
     return config
 
 

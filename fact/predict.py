@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
-from fact.modelio import LoadedModel, load_model
+from fact.modelio import LoadedModel, load_model, with_prior
 from fact.pair import PairFeatures, extract_pair_features
 from fact.scene import Edge, Scene
 from fact.sensors import SensorModel
@@ -87,18 +87,23 @@ class Predictor:
 
     @torch.no_grad()
     def input_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
-        """(n, n_classes) class probabilities of network inputs: coords (n, 2m, 3), features (n, 2m, 8)."""
+        """(n, n_classes) class probabilities of network inputs: coords (n, 2m, 3), features (n, 2m, 8).
+
+        The mean over TTA_DRAWS random point subsets when the network takes fewer points than given,
+        under the model's class prior (modelio.with_prior).
+        """
         coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
         n_all, n = coords.shape[1], self.n_points
         model = self.loaded.model
         if n >= n_all:
-            return torch.softmax(model(coords, x), -1).numpy()
-        gen = torch.Generator().manual_seed(self.seed)
-        total = 0
-        for _ in range(TTA_DRAWS):
-            idx = torch.randperm(n_all, generator=gen)[:n]
-            total = total + torch.softmax(model(coords[:, idx], x[:, idx]), -1)
-        return (total / TTA_DRAWS).numpy()
+            probs = torch.softmax(model(coords, x), -1)
+        else:
+            gen = torch.Generator().manual_seed(self.seed)
+            probs = 0
+            for _ in range(TTA_DRAWS):
+                idx = torch.randperm(n_all, generator=gen)[:n]
+                probs = probs + torch.softmax(model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
+        return with_prior(probs.numpy(), self.loaded.class_prior)
 
     def score_pair(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel) -> tuple[np.ndarray, PairFeatures]:
         """Class probabilities of one registered pair, and its features for display."""

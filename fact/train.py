@@ -29,7 +29,7 @@ from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
 from fact.losses import get_loss
 from fact.model import ModelConfig, PointTransformerNet, build_model, model_config
-from fact.modelio import load_model, save_model
+from fact.modelio import load_model, save_model, with_prior
 from fact.seed import rng_state, seed_everything, seed_worker, set_rng_state
 from fact.shards import FeatureDataset, ShardMeta, collate, read_meta, shard_files, split_scenes
 
@@ -125,6 +125,14 @@ def class_weights(labels: np.ndarray, n_classes: int) -> torch.Tensor:
     counts = class_counts(labels, n_classes).astype(np.float64)
     w = np.where(counts > 0, len(labels) / (n_classes * np.maximum(counts, 1)), 0.0)
     return torch.tensor(w, dtype=torch.float32)
+
+
+def class_prior(labels: np.ndarray, n_classes: int, balance: str) -> np.ndarray | None:
+    """The decision prior of a balanced run: training class shares (floored at 1e-3); None when unbalanced."""
+    if balance == "none":
+        return None
+    shares = class_counts(labels, n_classes) / max(len(labels), 1)
+    return np.maximum(shares, 1e-3)
 
 
 def input_stats(ds: FeatureDataset, coords_in_input: bool, chunk: int = 256) -> tuple[np.ndarray, np.ndarray]:
@@ -231,8 +239,13 @@ def confusion_metrics(labels: np.ndarray, pred: np.ndarray, n_classes: int) -> d
 
 
 @torch.no_grad()
-def evaluate(model: PointTransformerNet, loader: DataLoader, device: torch.device | None = None) -> dict[str, Any]:
-    """Metrics (see confusion_metrics) plus per-sample labels, predictions, probabilities or epsilon, keys."""
+def evaluate(
+    model: PointTransformerNet, loader: DataLoader, device: torch.device | None = None, prior: np.ndarray | None = None
+) -> dict[str, Any]:
+    """Metrics (see confusion_metrics) plus per-sample labels, predictions, probabilities or epsilon, keys.
+
+    ``prior`` (classification): the class prior the predictions are made under, as fact predict does.
+    """
     device = device or next(model.parameters()).device
     model.eval()
     outs, labels, keys = [], [], []
@@ -245,11 +258,15 @@ def evaluate(model: PointTransformerNet, loader: DataLoader, device: torch.devic
         raise FactError("nothing to evaluate: the loader is empty")
     head, n_classes = model.config.head, model.config.n_classes
     out, y = torch.cat(outs), torch.cat(labels).numpy()
-    pred = predicted_classes(out, head).numpy().astype(np.int64)
+    if head == "classification":
+        probs = with_prior(torch.softmax(out, -1).numpy(), prior)
+        pred = probs.argmax(-1)
+    else:
+        pred = predicted_classes(out, head).numpy().astype(np.int64)
     result = confusion_metrics(y, pred, n_classes)
     result.update(labels=y, predictions=pred, keys=keys)
     if head == "classification":
-        result["probabilities"] = torch.softmax(out, -1).numpy()
+        result["probabilities"] = probs
     else:
         result["eps_pred"] = out.numpy()
     return result
@@ -314,6 +331,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     weights = class_weights(train_ds.labels, mcfg.n_classes).to(device) if config.balance == "weights" else None
     loss_fn = get_loss(mcfg.head, weights)
+    prior = class_prior(train_ds.labels, mcfg.n_classes, config.balance) if mcfg.head == "classification" else None
 
     start, best, best_epoch = 0, -math.inf, 0
     if config.resume and last_path.exists():
@@ -338,7 +356,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         lr = optimizer.param_groups[0]["lr"]
         tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress)
         scheduler.step()
-        val = evaluate(model, val_loader, device)
+        val = evaluate(model, val_loader, device, prior)
         improved = val["score"] > best
         record = {
             "epoch": epoch + 1,
@@ -386,6 +404,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
             "splits": splits,
         },
         "metrics": best_state["metrics"],
+        "class_prior": prior,
     }
     save_model(out / "model.pt", final, mcfg, info)
     return {"best_epoch": best_epoch, "best_score": best, "metrics": best_state["metrics"], "out": str(out)}

@@ -12,7 +12,7 @@ from fact.model import (
     model_config,
     predict_proba,
 )
-from fact.modelio import load_model, resolve_weights, save_model
+from fact.modelio import load_model, resolve_weights, save_model, with_prior
 
 FEATURES = [f"f{i}" for i in range(8)]
 TINY = dict(npoints=64, nblocks=2, base_channels=8, transformer_dim=16, head_hidden=(16, 8))
@@ -125,6 +125,14 @@ def test_weights_round_trip_weights_only(tmp_path):
         torch.testing.assert_close(loaded.model(coords, feats), model.eval()(coords, feats))
 
 
+def test_with_prior_by_hand():
+    p = np.array([[0.5, 0.5], [0.2, 0.8]], np.float32)
+    q = with_prior(p, np.array([0.75, 0.25]))
+    # (0.375, 0.125) / 0.5 and (0.15, 0.2) / 0.35
+    np.testing.assert_allclose(q, [[0.75, 0.25], [3 / 7, 4 / 7]], rtol=1e-6)
+    assert q.dtype == np.float32 and with_prior(p, None) is p
+
+
 def test_weights_metadata_errors(tmp_path):
     _, path = _saved(tmp_path)
     with pytest.raises(FactError, match="features"):
@@ -137,6 +145,8 @@ def test_weights_metadata_errors(tmp_path):
         ({"n_classes": 10}, "classes"),
         ({"model_config": {**raw["model_config"], "wings": 2}}, "model_config"),
         ({"feature_names": FEATURES[:7]}, "feature names"),
+        ({"class_prior": [0.5, 0.5]}, "class_prior"),
+        ({"class_prior": [0.5, 0.5, 0.0, 0.0, 0.0]}, "class_prior"),
     ]:
         torch.save({**raw, **change}, tmp_path / "bad.pt")
         with pytest.raises(FactError, match=message):

@@ -94,6 +94,17 @@ def test_synthetic_predictions_name_levels_not_class_bounds(scene):
     json.dumps(doc, allow_nan=False)  # valid JSON: no NaN
 
 
+def test_predictions_are_made_under_the_models_class_prior(weights, scene, tmp_path):
+    raw = torch.load(weights, weights_only=True)
+    prior = [0.5, 0.2, 0.1, 0.1, 0.1]
+    torch.save({**raw, "class_prior": prior}, tmp_path / "prior.pt")
+    c, f, _ = scene_inputs(scene, Predictor(weights), tmp_path / "cache", progress=False)
+    plain = Predictor(weights).input_probabilities(c, f)
+    under = Predictor(tmp_path / "prior.pt").input_probabilities(c, f)
+    expect = plain * prior / (plain * prior).sum(1, keepdims=True)
+    np.testing.assert_allclose(under, expect, rtol=1e-5)
+
+
 def test_cached_scene_inputs_give_the_same_predictions(weights, scene, tmp_path):
     pred = Predictor(weights)
     direct = predict_scene(scene, pred, progress=False)

@@ -10,6 +10,7 @@ from fact.errors import FactError
 from fact.modelio import load_model
 from fact.shards import FeatureDataset
 from fact.train import (
+    class_prior,
     class_weights,
     confusion_metrics,
     eval_loader,
@@ -102,8 +103,15 @@ def test_resume_after_kill_matches_uninterrupted_run(toy, tmp_path):
 def test_balanced_sampling_and_regression_run(toy, tmp_path):
     train(toy_config(toy, tmp_path / "s", epochs=1, balance="sampler"))
     train(toy_config(toy, tmp_path / "w", epochs=1, balance="weights"))
+    # A balanced run stores the training class shares as its decision prior; an unbalanced one none.
+    labels = FeatureDataset(toy, scenes=SCENES["train_scenes"]).labels
+    shares = np.bincount(labels, minlength=5) / len(labels)
+    prior = load_model(tmp_path / "w" / "model.pt", feature_names=list(TOY_FEATURES)).class_prior
+    assert prior == pytest.approx(np.maximum(shares, 1e-3)) and prior[1] == 1e-3  # class 1 absent: floored
+    assert load_model(tmp_path / "s" / "model.pt", feature_names=list(TOY_FEATURES)).class_prior == pytest.approx(prior)
     train(toy_config(toy, tmp_path / "r", epochs=1, head="regression"))
     loaded = load_model(tmp_path / "r" / "model.pt", feature_names=list(TOY_FEATURES))
+    assert loaded.class_prior is None  # a regressed epsilon has no class prior
     ds = FeatureDataset(toy, scenes=["scene7"], n_points=128)
     m = evaluate(loaded.model, eval_loader(ds, 8))
     assert m["eps_pred"].shape == (len(ds),) and (m["eps_pred"] >= 0).all()
@@ -119,6 +127,12 @@ def test_confusion_metrics_by_hand():
     assert m["within_one_accuracy"] == pytest.approx(5 / 6)
     assert m["confusion"][2][4] == 1 and sum(map(sum, m["confusion"])) == 6
     assert m["score"] == pytest.approx(0.7 * 0.5 + 0.3 * 0.5)
+
+
+def test_class_prior_only_for_balanced_runs():
+    labels = np.array([0, 0, 0, 2])
+    assert class_prior(labels, 3, "none") is None
+    assert class_prior(labels, 3, "weights").tolist() == pytest.approx([0.75, 1e-3, 0.25])
 
 
 def test_class_weights_and_input_stats(toy):
