@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from fact.degeneracy import translation_constraint
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
 from fact.modelio import LoadedModel, load_model, with_prior
@@ -220,12 +221,14 @@ def predictions_json(
     task: str = "pcr",
     model_id: str = "",
 ) -> dict:
-    """The predictions.json document; with ground truth, each edge also gets its true epsilon (and PCR class).
+    """The predictions.json document; with the scene, each edge also gets how well its target scan constrains
+    translation (constraint_share, weak_axis, weakly_constrained), and with ground truth its true epsilon
+    (and PCR class).
 
     A ``synthetic`` model's ten classes are CorAl levels, not epsilon intervals: the document then names the
     levels (theta rad, e_d m) instead of class bounds and has no expected error or true class.
     """
-    rows = []
+    rows, constraints = [], {}
     for k, p in enumerate(preds):
         if p is None:
             e = scene.edges[k] if scene is not None else None
@@ -234,6 +237,11 @@ def predictions_json(
         row = asdict(p)
         if task != "pcr" or not math.isfinite(row["expected_error_m"]):
             row["expected_error_m"] = None
+        if scene is not None:  # what the target scan's geometry cannot confirm (fact.degeneracy)
+            if p.target not in constraints:
+                constraints[p.target] = translation_constraint(scene.scans[p.target].points)
+            c = constraints[p.target]
+            row.update(constraint_share=c.share, weak_axis=list(c.axis), weakly_constrained=c.weak)
         if scene is not None and scene.gt_poses is not None:
             eps = scene.true_epsilon(scene.edges[k])
             row["true_epsilon_m"] = eps

@@ -193,6 +193,11 @@ class PairPanel:
         if s.map_prediction is not None:
             lines.append(f"As the map now places it: I{s.map_prediction.predicted_class}, "
                          f"ε̂ {s.map_prediction.expected_error_m:.3f} m")  # fmt: skip
+        c = self.review.constraint(self.k)
+        if c.weak:
+            axis = ", ".join(f"{x:.2f}" for x in c.axis)
+            lines.append(f"⚠ **Weakly constrained** along ({axis}) in scan {e.target}'s frame (share {c.share:.3f}): "
+                         "a slide along it looks aligned to this check and to re-registration")  # fmt: skip
         eps = self.review.true_epsilon(self.k)
         if eps is not None:
             lines.append(f"**Ground truth (simulation only):** true ε {eps:.3f} m → class I{pcr_class(eps)}")

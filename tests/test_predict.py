@@ -126,6 +126,7 @@ def test_eval_cli_reports_every_edge(weights, scene, tmp_path):
     rows = doc["scenes"][str(tmp_path / "s")]["edges"]
     assert [(r["target"], r["source"], r["true_class"]) for r in rows] == [(0, 1, 0), (1, 2, 3)]
     assert rows[1]["true_epsilon_m"] == pytest.approx(0.4, rel=1e-6)
+    assert all(isinstance(r["weakly_constrained"], bool) and len(r["weak_axis"]) == 3 for r in rows)
     hits = np.mean([r["true_class"] == r["predicted_class"] for r in rows])
     assert doc["all"]["n"] == 2 and doc["all"]["accuracy"] == pytest.approx(hits) and doc["all"]["n_bad"] == 1
     assert doc["model_id"] == Predictor(weights).model_id and (tmp_path / "ev" / "confusion.png").is_file()

@@ -6,6 +6,7 @@ import warnings
 import numpy as np
 import pytest
 
+from fact.degeneracy import translation_constraint
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, relative
 from fact.predict import summarise
@@ -179,3 +180,12 @@ def test_reregister_recovers_a_perturbed_edge_of_real_scans():
     assert p.prediction is None and p.error == "no model loaded"
     r.apply(p)
     assert r.states[0].status == "fixed" and r.states[0].action == "reregister" and r.true_epsilon(0) < 0.03
+
+
+def test_constraint_is_the_target_scans_and_computed_once():
+    s = _scene()
+    r = Review(s, _preds(s))
+    c = r.constraint(0)
+    assert c == translation_constraint(s.scans[0].points) and r.constraint(0) is c
+    # Edge 1's target is scan 1: its own entry.
+    assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(r._constraints) == {0, 1}
