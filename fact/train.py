@@ -307,6 +307,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         raise FactError("holds a checkpoint; pass resume to continue it or choose another output folder", out)
     if config.threads:
         torch.set_num_threads(config.threads)
+    torch.set_flush_denormal(True)  # subnormal activations made later epochs 3-4x slower on this CPU
     seed_everything(config.seed)
     device = resolve_device(config.device)
     meta = read_meta(config.data[0])
