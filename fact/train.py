@@ -260,16 +260,10 @@ def evaluate(
     out, y = torch.cat(outs), torch.cat(labels).numpy()
     if head == "classification":
         probs = with_prior(torch.softmax(out, -1).numpy(), prior)
-        pred = probs.argmax(-1)
+        pred, output = probs.argmax(-1), {"probabilities": probs}
     else:
-        pred = predicted_classes(out, head).numpy().astype(np.int64)
-    result = confusion_metrics(y, pred, n_classes)
-    result.update(labels=y, predictions=pred, keys=keys)
-    if head == "classification":
-        result["probabilities"] = probs
-    else:
-        result["eps_pred"] = out.numpy()
-    return result
+        pred, output = predicted_classes(out, head).numpy().astype(np.int64), {"eps_pred": out.numpy()}
+    return {**confusion_metrics(y, pred, n_classes), "labels": y, "predictions": pred, "keys": keys, **output}
 
 
 # --- run ---------------------------------------------------------------------------------------
