@@ -49,9 +49,14 @@ lint: $(STAMP)
 # Held-out simulated scenes (scenes/eval/*.yaml and the demo), simulated once into the cache, scored by the
 # shipped model against their ground truth: eval/report.json and eval/confusion.png (features cached in
 # eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
+# A second set, scenes/eval/errors/*.yaml, has no registration: every edge carries an error of a uniformly drawn
+# class about a random axis (as a poses file with injected errors gives); `make eval` scores it into eval/errors.
 EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) scenes/demo.yaml
+ERROR_RECIPES ?= $(wildcard scenes/eval/errors/*.yaml)
+simulated = $$(for r in $(1); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done)
 eval: $(STAMP)
-	$(VENV)/bin/fact eval $$(for r in $(EVAL_RECIPES); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done) --out eval --features eval/features $(EVAL_ARGS)
+	$(VENV)/bin/fact eval $(call simulated,$(EVAL_RECIPES)) --out eval --features eval/features $(EVAL_ARGS)
+	$(VENV)/bin/fact eval $(call simulated,$(ERROR_RECIPES)) --out eval/errors --features eval/errors/features $(EVAL_ARGS)
 
 # The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.

@@ -26,13 +26,20 @@ import numpy as np
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.geometry import SYNTHETIC_LEVELS, epsilon, exp_se3, pcr_class, relative, synthetic_perturbation
+from fact.geometry import (
+    SYNTHETIC_LEVELS,
+    eps_in_class,
+    epsilon,
+    pcr_class,
+    perturbation_for_epsilon,
+    relative,
+    synthetic_perturbation,
+)
 from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
 
 STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
 SENSORS = ("hdl32", "hdl64")
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
-CLASS4_MAX_EPS_M = 10.0  # perturbed class-4 targets are drawn log-uniformly in [0.5, 10] m
 SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
 
 
@@ -83,42 +90,6 @@ def scene_recipe(cfg: BuildConfig, k: int):
     )
 
 
-def perturbation_for_epsilon(
-    points: np.ndarray, target_eps: float, rng: np.random.Generator, slide: np.ndarray | None = None
-) -> np.ndarray:
-    """A perturbation D whose epsilon (T D vs T) is target_eps.
-
-    Random rotation axis and translation direction, or, given a unit ``slide`` direction (source frame), a
-    translation along it with a little rotation: the failure of odometry on a degenerate stretch.
-    """
-    axis = rng.normal(size=3)
-    axis /= np.linalg.norm(axis)
-    if slide is None:
-        direction = rng.normal(size=3)
-        direction /= np.linalg.norm(direction)
-        mix = rng.uniform(0.0, 1.0)  # share of the error from rotation
-    else:
-        direction = np.sign(rng.uniform(-1, 1)) * slide / np.linalg.norm(slide)
-        mix = rng.uniform(0.0, 0.1)
-    xi = np.r_[mix * axis * 0.05, (1 - mix) * direction]
-    lo, hi = 0.0, 1.0
-    while epsilon(points, np.eye(4), exp_se3(hi * xi)) < target_eps:
-        hi *= 2.0
-    for _ in range(40):  # bisection on the scale
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if epsilon(points, np.eye(4), exp_se3(mid * xi)) < target_eps else (lo, mid)
-    return exp_se3(0.5 * (lo + hi) * xi)
-
-
-def _eps_target(k: int, rng: np.random.Generator) -> float:
-    from fact.geometry import CLASS_BOUNDS_M
-
-    bounds = (0.0, *CLASS_BOUNDS_M, CLASS4_MAX_EPS_M)
-    if k == len(CLASS_BOUNDS_M):  # the open class: log-uniform, metre-scale failures as often as 0.5 m ones
-        return float(np.exp(rng.uniform(np.log(bounds[k]), np.log(bounds[k + 1]))))
-    return float(rng.uniform(bounds[k], bounds[k + 1]))
-
-
 # Worker state: the current scene's scans, handed to each (spawned) worker once per scene.
 _SCENE: dict = {}
 
@@ -152,7 +123,7 @@ def _item(args: tuple) -> Sample | None:
         slide = T_true[:3, :3].T @ T_true[:3, 3] if rng.uniform() < SLIDE_SHARE else None
         if slide is not None and np.linalg.norm(slide) < 0.1:
             slide = None  # no travel to slide along
-        T_est = T_true @ perturbation_for_epsilon(src, _eps_target(int(rng.integers(5)), rng), rng, slide)
+        T_est = T_true @ perturbation_for_epsilon(src, eps_in_class(int(rng.integers(5)), rng), rng, slide)
     else:
         level = int(rng.integers(len(SYNTHETIC_LEVELS)))
         T_est = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)

@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 # Upper bounds of classes I0..I3 in metres; I4 is [0.50, inf).
 CLASS_BOUNDS_M: tuple[float, ...] = (0.03, 0.10, 0.25, 0.50)
 N_CLASSES = len(CLASS_BOUNDS_M) + 1
+CLASS4_MAX_EPS_M = 10.0  # drawn class-4 errors are log-uniform in [0.5, 10] m
 BAD_CLASS = 3  # classes >= this are "bad" edges: epsilon >= 0.25 m
 
 # The CorAl-style synthetic task: class k is (theta, e_d) = (0.01 k rad, 0.1 k m), k = 0..9.
@@ -125,3 +126,38 @@ def random_perturbation(max_angle: float, max_translation: float, rng: np.random
     angle = rng.uniform(0.0, max_angle)
     dist = rng.uniform(0.0, max_translation)
     return make_T(Rotation.from_rotvec(axis * angle).as_matrix(), direction * dist)
+
+
+def perturbation_for_epsilon(
+    points: np.ndarray, target_eps: float, rng: np.random.Generator, slide: np.ndarray | None = None
+) -> np.ndarray:
+    """A perturbation D whose epsilon (T D vs T) is target_eps.
+
+    Random rotation axis and translation direction, or, given a unit ``slide`` direction (source frame), a
+    translation along it with a little rotation: the failure of odometry on a degenerate stretch.
+    """
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    if slide is None:
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        mix = rng.uniform(0.0, 1.0)  # share of the error from rotation
+    else:
+        direction = np.sign(rng.uniform(-1, 1)) * slide / np.linalg.norm(slide)
+        mix = rng.uniform(0.0, 0.1)
+    xi = np.r_[mix * axis * 0.05, (1 - mix) * direction]
+    lo, hi = 0.0, 1.0
+    while epsilon(points, np.eye(4), exp_se3(hi * xi)) < target_eps:
+        hi *= 2.0
+    for _ in range(40):  # bisection on the scale
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if epsilon(points, np.eye(4), exp_se3(mid * xi)) < target_eps else (lo, mid)
+    return exp_se3(0.5 * (lo + hi) * xi)
+
+
+def eps_in_class(k: int, rng: np.random.Generator) -> float:
+    """An epsilon drawn inside class k: uniform in the bounded classes, log-uniform in [0.5, 10] m in the open one."""
+    bounds = (0.0, *CLASS_BOUNDS_M, CLASS4_MAX_EPS_M)
+    if k == len(CLASS_BOUNDS_M):  # the open class: log-uniform, metre-scale failures as often as 0.5 m ones
+        return float(np.exp(rng.uniform(np.log(bounds[k]), np.log(bounds[k + 1]))))
+    return float(rng.uniform(bounds[k], bounds[k + 1]))

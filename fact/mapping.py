@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from fact.geometry import random_perturbation
+from fact.geometry import N_CLASSES, eps_in_class, perturbation_for_epsilon, random_perturbation, relative
 from fact.odometry import estimate_odometry, odometry_edges_from
 from fact.posegraph import loop_candidates, register_loops
-from fact.scene import Scene
+from fact.scene import Edge, Scene
 
 
 def register_scene(
@@ -43,5 +43,36 @@ def register_scene(
         pairs = loop_candidates(ref, radius_m=loop_radius_m, min_index_gap=loop_min_gap)
         edges += register_loops(scene.scans, guess, pairs, loop_method, sensor=scene.sensor, progress=progress)
     scene.poses, scene.edges = poses, edges
+    scene.validate()
+    return scene
+
+
+def perturbed_graph(
+    scene: Scene, *, loops: bool = False, loop_radius_m: float = 8.0, loop_min_gap: int = 30, seed: int = 0
+) -> Scene:
+    """Replace the estimate by the ground truth with an error of every class on each edge (an evaluation set).
+
+    Each edge's class is drawn uniformly and its epsilon inside the class (``eps_in_class``), about a random
+    rotation axis and translation direction; the poses are chained from the odometry edges, as a poses file
+    with these errors would give them. Loop edges (ground-truth candidates) get their own errors.
+    """
+    if scene.gt_poses is None:
+        raise ValueError("perturbed_graph needs ground-truth poses")
+    gt, rng = scene.gt_poses, np.random.default_rng(seed)
+
+    def edge(i: int, j: int, kind: str) -> Edge:
+        eps = eps_in_class(int(rng.integers(N_CLASSES)), rng)
+        T_true = relative(gt[i], gt[j])
+        return Edge(i, j, T_true @ perturbation_for_epsilon(scene.scans[j].points, eps, rng), kind)
+
+    edges = [edge(k, k + 1, "odometry") for k in range(len(gt) - 1)]
+    poses = [gt[0]]
+    for e in edges:
+        poses.append(poses[-1] @ e.T)
+    if loops:
+        edges += [
+            edge(i, j, "loop") for i, j in loop_candidates(gt, radius_m=loop_radius_m, min_index_gap=loop_min_gap)
+        ]
+    scene.poses, scene.edges = np.stack(poses), edges
     scene.validate()
     return scene

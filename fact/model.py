@@ -75,6 +75,12 @@ class ModelConfig:
 PRESETS = {"paper": ModelConfig.paper, "small": ModelConfig.small}
 
 
+def flush_denormals() -> None:
+    """Flush subnormal floats to zero, process-wide: subnormal activations made forwards ~3.7x and later training
+    epochs 3-4x slower on this CPU (measured in session 4), with identical predictions."""
+    torch.set_flush_denormal(True)
+
+
 def model_config(name: str, **overrides) -> ModelConfig:
     """The preset called ``name`` ('paper' | 'small') with field overrides."""
     if name not in PRESETS:

@@ -13,9 +13,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from fact.degeneracy import translation_constraint
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
+from fact.model import flush_denormals
 from fact.modelio import LoadedModel, load_model, with_prior
 from fact.pair import PairFeatures, extract_pair_features
 from fact.scene import Edge, Scene
@@ -65,7 +65,7 @@ class Predictor:
         self.seed = seed
         if threads:
             torch.set_num_threads(threads)
-        torch.set_flush_denormal(True)  # subnormal activations made each forward ~3.7x slower (0.87 -> 0.23 s)
+        flush_denormals()
 
     @property
     def model_id(self) -> str:
@@ -229,7 +229,7 @@ def predictions_json(
     A ``synthetic`` model's ten classes are CorAl levels, not epsilon intervals: the document then names the
     levels (theta rad, e_d m) instead of class bounds and has no expected error or true class.
     """
-    rows, constraints = [], {}
+    rows = []
     for k, p in enumerate(preds):
         if p is None:
             e = scene.edges[k] if scene is not None else None
@@ -239,9 +239,7 @@ def predictions_json(
         if task != "pcr" or not math.isfinite(row["expected_error_m"]):
             row["expected_error_m"] = None
         if scene is not None:  # what the target scan's geometry cannot confirm (fact.degeneracy)
-            if p.target not in constraints:
-                constraints[p.target] = translation_constraint(scene.scans[p.target].points)
-            c = constraints[p.target]
+            c = scene.translation_constraint(p.target)
             row.update(constraint_share=c.share, weak_axis=list(c.axis), weakly_constrained=c.weak)
         if scene is not None and scene.gt_poses is not None:
             eps = scene.true_epsilon(scene.edges[k])

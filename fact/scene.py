@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 import yaml
 
+from fact.degeneracy import Constraint, translation_constraint
 from fact.errors import FactError
 from fact.formats.g2o import G2OGraph, read_g2o, write_g2o
 from fact.formats.kitti_poses import read_kitti_poses, write_kitti_poses
@@ -75,6 +76,7 @@ class Scene:
     name: str = "scene"
     timestamps: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    _constraints: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.scans)
@@ -101,6 +103,12 @@ class Scene:
     def true_epsilon(self, edge: Edge, T_est: np.ndarray | None = None) -> float:
         """Point transformation error of an edge's estimate (default its T) over the source scan's points."""
         return epsilon(self.scans[edge.source].points, self.gt_relative(edge), edge.T if T_est is None else T_est)
+
+    def translation_constraint(self, i: int) -> Constraint:
+        """How well scan i pins down translation (fact.degeneracy.Constraint), computed once per scan."""
+        if i not in self._constraints:
+            self._constraints[i] = translation_constraint(self.scans[i].points)
+        return self._constraints[i]
 
 
 def odometry_edges(poses: np.ndarray) -> list[Edge]:

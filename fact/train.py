@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
 from fact.losses import get_loss
-from fact.model import ModelConfig, PointTransformerNet, build_model, model_config
+from fact.model import ModelConfig, PointTransformerNet, build_model, flush_denormals, model_config
 from fact.modelio import load_model, save_model, with_prior
 from fact.seed import rng_state, seed_everything, seed_worker, set_rng_state
 from fact.shards import FeatureDataset, ShardMeta, collate, read_meta, shard_files, split_scenes
@@ -301,7 +301,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         raise FactError("holds a checkpoint; pass resume to continue it or choose another output folder", out)
     if config.threads:
         torch.set_num_threads(config.threads)
-    torch.set_flush_denormal(True)  # subnormal activations made later epochs 3-4x slower on this CPU
+    flush_denormals()
     seed_everything(config.seed)
     device = resolve_device(config.device)
     meta = read_meta(config.data[0])

@@ -30,7 +30,7 @@ from typing import Literal
 
 import numpy as np
 
-from fact.degeneracy import Constraint, translation_constraint
+from fact.degeneracy import Constraint
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.predict import EdgePrediction, Predictor, summarise
@@ -146,7 +146,6 @@ class Review:
         self._undone: list[_Change] = []
         self._seq = 0
         self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
-        self._constraints: dict[int, Constraint] = {}  # scan index -> its translation constraint
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
         if self.journal is not None:
             self._replay(self.journal.read())
@@ -205,10 +204,7 @@ class Review:
 
     def constraint(self, k: int) -> Constraint:
         """How well edge k's target scan pins down translation (fact.degeneracy), computed once per scan."""
-        i = self.states[k].edge.target
-        if i not in self._constraints:
-            self._constraints[i] = translation_constraint(self.scene.scans[i].points)
-        return self._constraints[i]
+        return self.scene.translation_constraint(self.states[k].edge.target)
 
     def true_epsilon(self, k: int, T: np.ndarray | None = None) -> float | None:
         """Ground-truth epsilon of edge k's measurement (or of T), when the scene has ground truth."""

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fact.dataset import BuildConfig, _eps_target, build_dataset, perturbation_for_epsilon, scene_items
-from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, epsilon, pcr_class
+from fact.dataset import BuildConfig, build_dataset, scene_items
+from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
 from fact.shards import load_shard, read_meta, shard_files
 
 
@@ -30,9 +30,9 @@ def test_slide_perturbation_moves_along_the_travel_direction():
 def test_class_targets_stay_inside_their_class():
     rng = np.random.default_rng(3)
     for k in range(N_CLASSES):
-        eps = np.array([_eps_target(k, rng) for _ in range(300)])
+        eps = np.array([eps_in_class(k, rng) for _ in range(300)])
         assert (pcr_class(eps) == k).all()
-    top = np.array([_eps_target(N_CLASSES - 1, rng) for _ in range(2000)])
+    top = np.array([eps_in_class(N_CLASSES - 1, rng) for _ in range(2000)])
     assert top.min() >= CLASS_BOUNDS_M[-1] and top.max() <= 10.0
     assert (top > 2.0).mean() > 0.3  # log-uniform: metre-scale failures are common
 

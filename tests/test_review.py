@@ -188,4 +188,4 @@ def test_constraint_is_the_target_scans_and_computed_once():
     c = r.constraint(0)
     assert c == translation_constraint(s.scans[0].points) and r.constraint(0) is c
     # Edge 1's target is scan 1: its own entry.
-    assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(r._constraints) == {0, 1}
+    assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(s._constraints) == {0, 1}

@@ -6,6 +6,7 @@ import numpy as np
 
 from fact.cli import app
 from fact.cliutil import run_app
+from fact.geometry import N_CLASSES, pcr_class, relative
 from fact.scene import load_scene
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"
@@ -33,3 +34,22 @@ def test_simulate_bad_recipe(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "bad.yaml" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "o").exists()
+
+
+def test_simulate_perturbed_errors_of_every_class(tmp_path):
+    """registration.method perturbed: each edge's true epsilon is inside a drawn class; poses chain the odometry."""
+    recipe = (RECIPES / "tiny.yaml").read_text().replace("method: gicp", "method: perturbed")
+    recipe = recipe.replace("n_scans: 8", "n_scans: 30").replace("length_m: 150", "length_m: 400")
+    (tmp_path / "p.yaml").write_text(recipe)
+    out = tmp_path / "p"
+    assert run_app(app, "fact", ["simulate", str(tmp_path / "p.yaml"), "--out", str(out)]) == 0
+    scene = load_scene(out)
+    odo = [e for e in scene.edges if e.kind == "odometry"]
+    assert len(odo) == 29 and any(e.kind == "loop" for e in scene.edges)
+    for e in odo:  # the estimated poses are the chained odometry edges
+        np.testing.assert_allclose(relative(scene.poses[e.target], scene.poses[e.source]), e.T, atol=1e-9)
+    classes = np.array([pcr_class(scene.true_epsilon(e)) for e in scene.edges])
+    counts = np.bincount(classes, minlength=N_CLASSES)
+    assert (counts >= 2).all(), counts  # every class present (uniform draw: ~6 each of ~33 edges)
+    eps = np.array([scene.true_epsilon(e) for e in scene.edges])
+    assert eps.max() <= 10.0 + 1e-6 and eps.min() >= 0.0

@@ -82,7 +82,9 @@ class DriveSpec(_Strict):
 class RegistrationSpec(_Strict):
     """How the simulated scans are registered into estimated poses and a pose graph."""
 
-    method: Literal["icp_p2l", "gicp"] = "gicp"
+    # perturbed: no registration; every edge is the ground truth with an error of a uniformly drawn class
+    # (fact.mapping.perturbed_graph), an evaluation set with errors of every class.
+    method: Literal["icp_p2l", "gicp", "perturbed"] = "gicp"
     loop_radius_m: float = Field(8.0, ge=0)  # 0: no loop closures
     loop_min_gap: int = Field(30, ge=1)  # scan-index gap between the two ends of a loop edge
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from fact.mapping import register_scene
+from fact.mapping import perturbed_graph, register_scene
 from fact.scene import Scene
 from fact.sensors import get_sensor
 from fact.sim.recipe import Recipe, get_lidar, get_poses, get_world, scan_rng
@@ -36,6 +36,9 @@ def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     """Simulate the recipe's drive and register it (odometry + loop closures) into estimated poses."""
     scene = simulate_scans(recipe, progress)
     reg = recipe.registration
+    if reg.method == "perturbed":
+        loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
+        return perturbed_graph(scene, seed=recipe.seed, **loops)
     return register_scene(
         scene,
         method=reg.method,
