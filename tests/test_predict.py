@@ -130,3 +130,5 @@ def test_eval_cli_reports_every_edge(weights, scene, tmp_path):
     hits = np.mean([r["true_class"] == r["predicted_class"] for r in rows])
     assert doc["all"]["n"] == 2 and doc["all"]["accuracy"] == pytest.approx(hits) and doc["all"]["n_bad"] == 1
     assert doc["model_id"] == Predictor(weights).model_id and (tmp_path / "ev" / "confusion.png").is_file()
+    n_constrained = sum(not r["weakly_constrained"] for r in rows)  # the figures without weakly constrained scans
+    assert (doc["constrained"] or {"n": 0})["n"] == n_constrained

@@ -263,6 +263,15 @@ def test_demo_scene_screenshots_and_times(browser, tmp_path):
         gt = {e.key: scene.gt_relative(e) for e in scene.edges}
         _, t_select, t_snap = _inspect(page, "demo", docs=True, snap_to=gt.get)
 
+        # an edge on a weakly constrained scan (fact.degeneracy) warns in its panel; chosen through the queue
+        weak = [r for r in json.loads((root / "predictions.json").read_text())["edges"] if r.get("weakly_constrained")]
+        assert weak, "the demo's corridor scans are weakly constrained"
+        page.get_by_label("Edge", exact=True).click()
+        page.get_by_role("option", name=re.compile(rf"^\d+\. {weak[0]['target']}→{weak[0]['source']} ")).click()
+        page.get_by_text(re.compile(rf"Edge {weak[0]['target']}→{weak[0]['source']} · ")).wait_for(timeout=10_000)
+        page.get_by_text("Weakly constrained").wait_for(timeout=10_000)
+        _shot(page, "viewer_pair_weak_demo.png")
+
         # the paper's demo: every flagged edge replaced by its ground truth, the map before and after
         page.get_by_role("button", name="Close pair").click()
         page.get_by_text("Export", exact=True).first.click()

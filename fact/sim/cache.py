@@ -9,13 +9,17 @@ from pathlib import Path
 from fact.scene import save_scene
 
 DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact"))
+# Enters every cached scene's key: bump it when the simulator's output changes (2: HDL-64E's two laser blocks).
+SIMULATOR_VERSION = 2
 
 
 def recipe_digest(recipe_path: Path) -> str:
-    """Short content hash of a recipe file and of the trajectory file it names (a change gives a new scene)."""
+    """Short content hash of a recipe file, the trajectory file it names and the simulator version (a change of
+    any gives a new scene)."""
     from fact.sim.recipe import load_recipe
 
     h = hashlib.sha256(Path(recipe_path).read_bytes())
+    h.update(f"simulator {SIMULATOR_VERSION}".encode())
     trajectory = load_recipe(recipe_path).drive.trajectory
     if trajectory is not None:
         h.update(Path(trajectory).read_bytes())
