@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -173,14 +174,18 @@ def edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers
 def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = None, progress: bool = True):
     """Network inputs of every edge: coords (E, 2m, 3), features (E, 2m, 8) and a mask of the scorable edges.
 
-    With ``cache`` (a folder) they are kept in a file named for the scene, the model's feature settings and
-    the edges' estimates, so that evaluating another model with the same feature settings skips extraction.
+    With ``cache`` (a folder) they are kept in a file named for the scene, the model's feature settings, the
+    edges' estimates and a sample of the scans' points (a re-simulated scene gets new features), so that
+    evaluating another model with the same feature settings skips extraction.
     """
     from fact.shards import config_hash
 
     settings = predictor.loaded.meta.get("feature_settings") or {}
+    scans = hashlib.blake2b(digest_size=16)
+    for scan in scene.scans:  # every 101st point of each scan: cheap, and new whenever the scans are
+        scans.update(np.ascontiguousarray(scan.points[::101], np.float32).tobytes())
     key = config_hash({"settings": settings, "seed": predictor.seed, "edges": [e.key for e in scene.edges],
-                       "T": np.round([e.T for e in scene.edges], 9).tolist()})  # fmt: skip
+                       "T": np.round([e.T for e in scene.edges], 9).tolist(), "scans": scans.hexdigest()})  # fmt: skip
     path = Path(cache) / f"{scene.name}-{key}.npz" if cache is not None else None
     if path is not None and path.is_file():
         z = np.load(path)

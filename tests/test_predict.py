@@ -1,5 +1,6 @@
 """Prediction API and `fact predict` with an (untrained) model: shapes, JSON document, ground-truth columns."""
 
+import dataclasses
 import hashlib
 import json
 
@@ -24,7 +25,7 @@ from fact.predict import (
     scene_inputs,
     summarise,
 )
-from fact.scene import save_scene
+from fact.scene import Scan, save_scene
 
 
 @pytest.fixture(scope="module")
@@ -116,6 +117,10 @@ def test_cached_scene_inputs_give_the_same_predictions(weights, scene, tmp_path)
     cached = predict_inputs(scene, pred, *again)
     for d, c in zip(direct, cached):
         assert c.probabilities == pytest.approx(d.probabilities, abs=1e-6)
+    # the same edges over other scans (a re-simulated scene) are not read from that file
+    moved = dataclasses.replace(scene, scans=[Scan(s.points * 1.01, s.intensity) for s in scene.scans])
+    scene_inputs(moved, pred, tmp_path / "cache", progress=False)
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 2
 
 
 def test_eval_cli_reports_every_edge(weights, scene, tmp_path):
