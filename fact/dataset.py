@@ -59,10 +59,12 @@ class BuildConfig:
     sinkhorn_max_points: int | None = (
         64  # Sinkhorn cap per side: ~1.8x faster pairs; its effect on the values: docs/MODEL_CARD.md
     )
+    max_points: int | None = None  # points kept per cloud (fact.pair.align_pair); None: all
     workers: int = 2
 
     def feature_settings(self) -> dict:
-        return {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
+        s = {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
+        return s if self.max_points is None else {**s, "max_points": self.max_points}  # older builds' hash kept
 
 
 def scene_recipe(cfg: BuildConfig, k: int):
@@ -131,7 +133,7 @@ def _item(args: tuple) -> Sample | None:
     label = level if source == "synthetic" else int(pcr_class(eps))
     try:
         f = extract_pair_features(tgt, src, T_est, sensor, n_samples=cfg.n_samples, seed=rng,
-                                  sinkhorn_max_points=cfg.sinkhorn_max_points, workers=1)  # fmt: skip
+                                  sinkhorn_max_points=cfg.sinkhorn_max_points, max_points=cfg.max_points, workers=1)  # fmt: skip
     except FactError:  # a pair without co-visible points yields no sample
         return None
     return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)

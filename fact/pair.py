@@ -79,15 +79,26 @@ class AlignedPair:
 
 
 def align_pair(
-    target_pts: np.ndarray, source_pts: np.ndarray, T_target_source: np.ndarray, sensor: SensorModel
+    target_pts: np.ndarray,
+    source_pts: np.ndarray,
+    T_target_source: np.ndarray,
+    sensor: SensorModel,
+    max_points: int | None = None,
 ) -> AlignedPair:
-    """Drop points within sensor.min_range_m of their own sensor, then map the source by the estimate."""
+    """Drop points within sensor.min_range_m of their own sensor, then map the source by the estimate.
+
+    With ``max_points``, a larger cloud keeps a random subset of that many points, the same subset of a scan in
+    every pair (seeded by its size), so that its own-sensor HPR run is reused.
+    """
     kept = []
     for pts in (target_pts, source_pts):
         pts = np.asarray(pts)
         if pts.ndim != 2 or pts.shape[1] < 3:
             raise FactError(f"points must be (N,3), got {pts.shape}")
-        kept.append(np.flatnonzero(np.linalg.norm(pts[:, :3].astype(np.float64), axis=1) >= sensor.min_range_m))
+        k = np.flatnonzero(np.linalg.norm(pts[:, :3].astype(np.float64), axis=1) >= sensor.min_range_m)
+        if max_points is not None and len(k) > max_points:
+            k = np.sort(np.random.default_rng(len(k)).choice(k, max_points, replace=False))
+        kept.append(k)
     T = np.asarray(T_target_source, np.float64)
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise FactError(f"T_target_source must be a finite 4x4 transform, got shape {T.shape}")
@@ -139,6 +150,7 @@ def extract_pair_features(
     n_samples: int = 1024,
     seed: int | np.random.Generator = 0,
     sinkhorn_max_points: int | None = None,
+    max_points: int | None = None,
     sinkhorn_precision: Literal["float32", "float64"] = "float32",
     blur: float = 0.05,
     scaling: float = 0.5,
@@ -148,7 +160,8 @@ def extract_pair_features(
     """Features of a registered pair: target P0 and source P1 in their own sensor frames, estimate T_0_1.
 
     ``sinkhorn_max_points`` caps each side of a Sinkhorn neighbourhood by a seeded random subset
-    (None: exact). ``sinkhorn_precision="float64"`` reproduces geomloss in double precision (float32
+    (None: exact); ``max_points`` caps each cloud (see align_pair; None: every point).
+    ``sinkhorn_precision="float64"`` reproduces geomloss in double precision (float32
     differs by ~1e-6 relative). ``workers`` threads share the work. Deterministic for a fixed seed.
     """
     if n_samples < 1:
@@ -163,7 +176,7 @@ def extract_pair_features(
         clock[0] = now
 
     t_start = clock[0]
-    pair = align_pair(target_pts, source_pts, T_target_source, sensor)
+    pair = align_pair(target_pts, source_pts, T_target_source, sensor, max_points)
     lap("align")
     p1_own = np.asarray(source_pts, np.float64)[pair.kept1, :3]
     vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, p1_own=p1_own, exponent=hpr_exponent, workers=workers)

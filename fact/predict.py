@@ -82,7 +82,8 @@ class Predictor:
         settings = self.loaded.meta.get("feature_settings") or {}
         return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
                                      n_samples=settings.get("n_samples", 1024),
-                                     sinkhorn_max_points=settings.get("sinkhorn_max_points"))  # fmt: skip
+                                     sinkhorn_max_points=settings.get("sinkhorn_max_points"),
+                                     max_points=settings.get("max_points"))  # fmt: skip
 
     def probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
         """(n, n_classes) class probabilities of featurised pairs."""

@@ -189,6 +189,20 @@ def test_sinkhorn_cap_changes_only_the_sinkhorn_feature(street):
     assert not np.array_equal(capped.features[:, sk], exact.features[:, sk])
 
 
+def test_point_cap_keeps_a_fixed_subset_per_scan(street):
+    p0, p1, _ = street
+    n = min(len(p0), len(p1)) // 2
+    f = features(street, max_points=n)
+    assert len(f.kept0) == len(f.kept1) == n and len(np.unique(f.kept0)) == n
+    np.testing.assert_array_equal(f.kept0, np.sort(f.kept0))
+    # the same scan keeps the same points in another pair (its own-sensor HPR run is reused)
+    g = extract_pair_features(p0, p0, np.eye(4), SENSOR, n_samples=128, max_points=n)
+    np.testing.assert_array_equal(g.kept0, f.kept0)
+    np.testing.assert_array_equal(g.kept1, f.kept0)
+    full = features(street)
+    assert len(full.kept0) > n and features(street, max_points=len(p0) + len(p1)).kept0.tolist() == full.kept0.tolist()
+
+
 def test_matches_the_reference_pipeline(street):
     p0, p1, T = street
     T_est = T @ from_xyz_rpy(0.2, -0.1, 0.0, 0.0, 0.0, 0.02)
