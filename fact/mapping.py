@@ -6,7 +6,7 @@ import numpy as np
 
 from fact.geometry import N_CLASSES, eps_in_class, perturbation_for_epsilon, random_perturbation, relative
 from fact.odometry import estimate_odometry, odometry_edges_from
-from fact.posegraph import loop_candidates, register_loops
+from fact.posegraph import loop_candidates, rechain, register_loops
 from fact.scene import Edge, Scene
 
 
@@ -66,13 +66,10 @@ def perturbed_graph(
         return Edge(i, j, T_true @ perturbation_for_epsilon(scene.scans[j].points, eps, rng), kind)
 
     edges = [edge(k, k + 1, "odometry") for k in range(len(gt) - 1)]
-    poses = [gt[0]]
-    for e in edges:
-        poses.append(poses[-1] @ e.T)
     if loops:
         edges += [
             edge(i, j, "loop") for i, j in loop_candidates(gt, radius_m=loop_radius_m, min_index_gap=loop_min_gap)
         ]
-    scene.poses, scene.edges = np.stack(poses), edges
+    scene.poses, scene.edges = rechain(gt, edges), edges
     scene.validate()
     return scene

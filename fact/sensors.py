@@ -28,10 +28,9 @@ class SensorModel:
 
     def __post_init__(self) -> None:
         if self.blocks is not None:
-            if sum(n for n, _, _ in self.blocks) != self.beams:
-                raise FactError(
-                    f"sensor {self.name}: blocks hold {sum(n for n, _, _ in self.blocks)} beams, not {self.beams}"
-                )
+            held = sum(n for n, _, _ in self.blocks)
+            if held != self.beams:
+                raise FactError(f"sensor {self.name}: blocks hold {held} beams, not {self.beams}")
             span = (self.blocks[0][1], self.blocks[-1][2])
             if not np.allclose(span, (self.elevation_min_rad, self.elevation_max_rad), rtol=0, atol=1e-9):
                 raise FactError(f"sensor {self.name}: blocks do not span elevation_min_rad..elevation_max_rad")

@@ -36,15 +36,13 @@ def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     """Simulate the recipe's drive and register it (odometry + loop closures) into estimated poses."""
     scene = simulate_scans(recipe, progress)
     reg = recipe.registration
+    loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
     if reg.method == "perturbed":
-        loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
         return perturbed_graph(scene, seed=recipe.seed, **loops)
     return register_scene(
         scene,
         method=reg.method,
-        loops=reg.loop_radius_m > 0,
-        loop_radius_m=reg.loop_radius_m,
-        loop_min_gap=reg.loop_min_gap,
+        **loops,
         oracle_loops=True,
         seed=recipe.seed,
         progress=progress,
