@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fact.errors import FactError
 from fact.geometry import N_CLASSES, eps_in_class, perturbation_for_epsilon, random_perturbation, relative
 from fact.odometry import estimate_odometry, odometry_edges_from
 from fact.posegraph import loop_candidates, rechain, register_loops
@@ -57,7 +58,7 @@ def perturbed_graph(
     with these errors would give them. Loop edges (ground-truth candidates) get their own errors.
     """
     if scene.gt_poses is None:
-        raise ValueError("perturbed_graph needs ground-truth poses")
+        raise FactError(f"scene {scene.name}: an evaluation set with injected errors needs ground-truth poses")
     gt, rng = scene.gt_poses, np.random.default_rng(seed)
 
     def edge(i: int, j: int, kind: str) -> Edge:

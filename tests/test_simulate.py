@@ -3,11 +3,15 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fact.cli import app
 from fact.cliutil import run_app
 from fact.geometry import N_CLASSES, pcr_class, relative
-from fact.scene import load_scene
+from fact.errors import FactError
+from fact.mapping import perturbed_graph
+from fact.scene import Scan, Scene, load_scene, odometry_edges
+from fact.sensors import HDL32E
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -53,3 +57,10 @@ def test_simulate_perturbed_errors_of_every_class(tmp_path):
     assert (counts >= 2).all(), counts  # every class present (uniform draw: ~6 each of ~33 edges)
     eps = np.array([scene.true_epsilon(e) for e in scene.edges])
     assert eps.max() <= 10.0 + 1e-6 and eps.min() >= 0.0
+
+
+def test_injected_errors_need_ground_truth(tmp_path):
+    poses = np.stack([np.eye(4)] * 2)
+    scene = Scene([Scan(np.zeros((3, 3), np.float32))] * 2, poses, odometry_edges(poses), HDL32E, name="nogt")
+    with pytest.raises(FactError, match="ground-truth poses"):
+        perturbed_graph(scene)
