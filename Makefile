@@ -51,7 +51,7 @@ lint: $(STAMP)
 # eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
 # A second set, scenes/eval/errors/*.yaml, has no registration: every edge carries an error of a uniformly drawn
 # class about a random axis (as a poses file with injected errors gives); `make eval` scores it into eval/errors.
-EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) scenes/demo.yaml
+EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) factviz/demo.yaml
 ERROR_RECIPES ?= $(wildcard scenes/eval/errors/*.yaml)
 simulated = $$(for r in $(1); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done)
 eval: $(STAMP)

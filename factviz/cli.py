@@ -18,7 +18,7 @@ app = typer.Typer(
     help="Review and fix a registered lidar map in the browser: factviz SCENE (= factviz open SCENE), "
     "factviz demo, factviz export SCENE.",
 )
-DEMO_RECIPE = Path(__file__).resolve().parent.parent / "scenes" / "demo.yaml"
+DEMO_RECIPE = Path(__file__).resolve().parent / "demo.yaml"  # package data: the demo works from an installed wheel
 
 
 @app.callback()

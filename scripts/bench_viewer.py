@@ -28,6 +28,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_frame, open_page  # noqa: E402
 
+from factviz.cli import DEMO_RECIPE  # noqa: E402
+
 TARGETS = {"startup_s": 10.0, "select_s": 1.0, "snap_s": 2.0, "predict_150_edges_s": 150.0}
 NOT_COPIED = {"predictions.json", "corrections.jsonl", "export", ".factviz_cache"}
 
@@ -176,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scene is None:
         from fact.sim.cache import cached_scene
 
-        args.scene = cached_scene(REPO / "scenes" / "demo.yaml")
+        args.scene = cached_scene(DEMO_RECIPE)
     scene = args.scene.resolve()
     result: dict[str, Any] = {"scene": str(scene), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
                               "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": TARGETS}  # fmt: skip

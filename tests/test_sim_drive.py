@@ -11,6 +11,7 @@ from fact.sensors import HDL32E, HDL64E
 from fact.sim.drive import drive_poses, poses_from_trajectory
 from fact.sim.recipe import get_lidar, get_poses, get_world, load_recipe, scan_rng
 from fact.sim.worlds import build_world
+from factviz.cli import DEMO_RECIPE
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -93,11 +94,12 @@ def test_poses_from_trajectory_formats(town):
 
 def test_shipped_recipes_load():
     names = {p.stem for p in SCENES.glob("*.yaml")}
-    assert {"demo", "tiny", "urban", "suburban", "highway", "carpark", "corridor"} <= names
+    assert {"tiny", "urban", "suburban", "highway", "carpark", "corridor"} <= names
     for path in SCENES.glob("*.yaml"):
         r = load_recipe(path)
         assert r.name == path.stem
-    demo = load_recipe(SCENES / "demo.yaml")
+    demo = load_recipe(DEMO_RECIPE)
+    assert demo.name == "demo"
     assert demo.world.style == "mixed" and demo.sensor == "hdl32" and demo.drive.n_scans >= 150
 
 

@@ -7,8 +7,8 @@ import pytest
 
 from fact.cli import app
 from fact.cliutil import run_app
-from fact.geometry import N_CLASSES, pcr_class, relative
 from fact.errors import FactError
+from fact.geometry import N_CLASSES, pcr_class, relative
 from fact.mapping import perturbed_graph
 from fact.scene import Scan, Scene, load_scene, odometry_edges
 from fact.sensors import HDL32E
