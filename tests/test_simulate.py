@@ -59,7 +59,7 @@ def test_simulate_perturbed_errors_of_every_class(tmp_path):
     assert eps.max() <= 10.0 + 1e-6 and eps.min() >= 0.0
 
 
-def test_injected_errors_need_ground_truth(tmp_path):
+def test_injected_errors_need_ground_truth():
     poses = np.stack([np.eye(4)] * 2)
     scene = Scene([Scan(np.zeros((3, 3), np.float32))] * 2, poses, odometry_edges(poses), HDL32E, name="nogt")
     with pytest.raises(FactError, match="ground-truth poses"):
