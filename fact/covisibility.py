@@ -17,6 +17,7 @@ the angle at q_k; nu is min-max normalised over all vertices of that hull.
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
 from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
@@ -112,6 +113,15 @@ def _visible(n: int, view: HullView) -> np.ndarray:
 
 _own_views: OrderedDict[bytes, HullView] = OrderedDict()
 _own_lock = threading.Lock()
+
+
+def _reset_own_lock() -> None:
+    # fact.predict forks feature workers from the viewer, where another thread may hold the lock at that moment
+    global _own_lock
+    _own_lock = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_reset_own_lock)
 
 
 def own_view(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT) -> HullView:

@@ -145,3 +145,25 @@ def test_own_sensor_runs_are_rigid_invariant_and_cached():
     again = pair_covisibility(p0, p1, np.zeros(3), c1, p1_own=p1_own)
     assert len(_own_views) == 2 and np.array_equal(again.mask1, cached.mask1)
     assert own_view(p1_own, np.zeros(3)) is own_view(p1_own.copy(), np.zeros(3))  # keyed by content: reused
+
+
+def _own_view_in_child(points):
+    from fact.covisibility import own_view
+
+    own_view(points, np.zeros(3))
+
+
+def test_own_view_works_in_a_child_forked_while_the_cache_lock_is_held():
+    # the viewer forks feature workers while a re-scoring thread may be inside own_view
+    import multiprocessing as mp
+
+    import fact.covisibility as cov
+
+    a, b = two_walls()
+    with cov._own_lock:
+        child = mp.get_context("fork").Process(target=_own_view_in_child, args=(np.vstack([a, b]),))
+        child.start()
+        child.join(timeout=30)
+    if child.is_alive():
+        child.kill()
+    assert child.exitcode == 0
