@@ -31,7 +31,7 @@ import json
 import math
 import os
 import zlib
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -255,6 +255,9 @@ def _rotation_z(angle: float) -> torch.Tensor:
 class FeatureDataset(Dataset):
     """The samples of one or more shard folders (held in memory), optionally only some scenes.
 
+    ``drop_sources`` leaves out items by folder and source, e.g. {folder: ["odometry"]}: registrations
+    on weakly constrained scans whose slides the features cannot see.
+
     ``n_points`` subsamples each sample's points (the ``small`` config uses 1024 of 2048): a fresh random
     choice on every access when ``augment`` is on, otherwise a fixed choice per sample key. ``augment``
     also rotates the coordinates about the z axis through the origin by a random angle. The features
@@ -269,10 +272,17 @@ class FeatureDataset(Dataset):
         scenes: Collection[str] | None = None,
         n_points: int | None = None,
         augment: bool = False,
+        drop_sources: Mapping[str | Path, Collection[str]] | None = None,
     ):
         roots = [Path(roots)] if isinstance(roots, str | Path) else [Path(r) for r in roots]
         if not roots:
             raise FactError("no shard folders given")
+        drop = {Path(r): set(v) for r, v in (drop_sources or {}).items()}
+        for r, v in drop.items():
+            if r not in roots:
+                raise FactError("drop_sources names a folder that is not among the data", r)
+            if v - set(SOURCES):
+                raise FactError(f"unknown item sources {sorted(v - set(SOURCES))} (known: {', '.join(SOURCES)})", r)
         metas = [read_meta(r) for r in roots]
         for r, m in zip(roots[1:], metas[1:]):
             if m != metas[0]:
@@ -287,9 +297,10 @@ class FeatureDataset(Dataset):
         for root in roots:
             for path in shard_files(root):
                 arrays = load_shard(path)
+                keep = ~np.isin(arrays["source"], list(drop.get(root, ())))
                 if wanted is not None:
-                    keep = np.isin(arrays["scene_id"], list(wanted))
-                    arrays = {k: v[keep] for k, v in arrays.items()}
+                    keep &= np.isin(arrays["scene_id"], list(wanted))
+                arrays = {k: v[keep] for k, v in arrays.items()}
                 parts.append(arrays)
         names = ("coords", "features", "eps", "label", "pair", *STR_FIELDS)
         self.arrays = {k: np.concatenate([p[k] for p in parts]) if parts else np.empty(0) for k in names}

@@ -68,6 +68,7 @@ class TrainConfig(BaseModel):
     resume: bool = False
     progress: bool = True
     init_from: Path | None = None  # start from these weights (a model file or shipped name; same network config)
+    drop_sources: dict[str, list[str]] | None = None  # per data folder, item sources left out (FeatureDataset)
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig:
@@ -309,8 +310,9 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None 
         raise FactError("the regression head needs epsilon labels; only the pcr task has them")
     splits = resolve_splits(config)
     mcfg = build_network(config, meta)
-    train_ds = FeatureDataset(config.data, scenes=splits["train"], n_points=mcfg.npoints, augment=config.augment)
-    val_ds = FeatureDataset(config.data, scenes=splits["val"], n_points=mcfg.npoints)
+    train_ds = FeatureDataset(config.data, scenes=splits["train"], n_points=mcfg.npoints, augment=config.augment,
+                              drop_sources=config.drop_sources)  # fmt: skip
+    val_ds = FeatureDataset(config.data, scenes=splits["val"], n_points=mcfg.npoints, drop_sources=config.drop_sources)
     if len(train_ds) == 0 or len(val_ds) == 0:
         raise FactError(f"empty split: {len(train_ds)} training and {len(val_ds)} validation samples")
 

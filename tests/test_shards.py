@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -153,3 +154,17 @@ def test_split_by_scene():
     assert all(len(part) == 1 for part in split_scenes(["a", "b", "c"]))
     with pytest.raises(FactError):
         split_scenes(scenes, (0.5, 0.5))
+
+
+def test_dataset_drops_items_by_folder_and_source(tmp_path):
+    a, b = write_toy_shards(tmp_path / "a", n=10), tmp_path / "b"
+    with ShardWriter(b, toy_meta(), shard_size=4) as w:
+        for s in toy_samples(10, 256, seed=1):
+            w.append(dataclasses.replace(s, key=s.key + "-b", source="perturbed" if s.pair[0] % 2 else "odometry"))
+    assert len(FeatureDataset([a, b])) == 20
+    kept = FeatureDataset([a, b], drop_sources={str(b): ["odometry"]})
+    assert len(kept) == 15 and set(kept.arrays["source"][10:]) == {"perturbed"}
+    with pytest.raises(FactError, match="not among the data"):
+        FeatureDataset([a], drop_sources={str(b): ["odometry"]})
+    with pytest.raises(FactError, match="unknown item sources"):
+        FeatureDataset([a, b], drop_sources={str(b): ["icp"]})
