@@ -281,8 +281,8 @@ class FeatureDataset(Dataset):
         for r, v in drop.items():
             if r not in roots:
                 raise FactError("drop_sources names a folder that is not among the data", r)
-            if v - set(SOURCES):
-                raise FactError(f"unknown item sources {sorted(v - set(SOURCES))} (known: {', '.join(SOURCES)})", r)
+            if unknown := sorted(v - set(SOURCES)):
+                raise FactError(f"unknown item sources {unknown} (known: {', '.join(SOURCES)})", r)
         metas = [read_meta(r) for r in roots]
         for r, m in zip(roots[1:], metas[1:]):
             if m != metas[0]:
@@ -300,7 +300,8 @@ class FeatureDataset(Dataset):
                 keep = ~np.isin(arrays["source"], list(drop.get(root, ())))
                 if wanted is not None:
                     keep &= np.isin(arrays["scene_id"], list(wanted))
-                arrays = {k: v[keep] for k, v in arrays.items()}
+                if not keep.all():  # a copy only where rows go
+                    arrays = {k: v[keep] for k, v in arrays.items()}
                 parts.append(arrays)
         names = ("coords", "features", "eps", "label", "pair", *STR_FIELDS)
         self.arrays = {k: np.concatenate([p[k] for p in parts]) if parts else np.empty(0) for k in names}
