@@ -55,6 +55,7 @@ class BuildConfig:
     sensors: tuple[str, ...] = SENSORS
     seed: int = 0
     perturbed_per_pair: int = 1  # perturbed items per pair (pcr): more of them evens out the classes
+    spacing_m: tuple[float, float] = (1.5, 4.5)  # range of metres between consecutive scans (KITTI's: ~0.5-1.4)
     n_samples: int = 1024
     sinkhorn_max_points: int | None = (
         64  # Sinkhorn cap per side: ~1.8x faster pairs; its effect on the values: docs/MODEL_CARD.md
@@ -77,7 +78,7 @@ def scene_recipe(cfg: BuildConfig, k: int):
     sensor = cfg.sensors[(k // len(cfg.styles)) % len(cfg.sensors)]
     rate = get_sensor(sensor).rate_hz
     speed = float(rng.uniform(6.0, 14.0))
-    spacing = float(rng.uniform(1.5, 4.5))  # metres between consecutive scans
+    spacing = float(rng.uniform(*cfg.spacing_m))  # metres between consecutive scans
     every = max(1, int(round(spacing * rate / speed)))
     need = (cfg.scans_per_scene - 1) * every * speed / rate * 1.1
     return Recipe.model_validate(

@@ -59,3 +59,18 @@ def test_more_perturbed_items_per_pair_get_their_own_keys_and_seeds():
     big = scene_items(BuildConfig(perturbed_per_pair=2), "pcr-2-011-mixed-hdl64", 24)
     assert len({it[4] for it in big}) == len(big)
     assert set(one) <= set(three)  # a build with more items per pair extends one with fewer
+
+
+def test_scene_spacing_follows_the_configured_range():
+    from fact.dataset import scene_recipe
+    from fact.sensors import get_sensor
+
+    for lo, hi in [(0.6, 1.4), (1.5, 4.5)]:
+        cfg = BuildConfig(spacing_m=(lo, hi), sensors=("hdl64",))
+        gaps = []
+        for k in range(12):
+            d = scene_recipe(cfg, k).drive
+            gaps.append(d.scan_every * d.speed_mps / get_sensor("hdl64").rate_hz)
+        # a whole number of sensor frames per scan: at most half a frame (<= 0.7 m at 14 m/s) off the range
+        assert lo - 0.7 <= min(gaps) and max(gaps) <= hi + 0.7, gaps
+    assert BuildConfig().spacing_m == (1.5, 4.5)  # older builds' scenes unchanged
