@@ -172,12 +172,39 @@ def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
     return items
 
 
+# Build options that decide what the k-th scene is: a resumed build must keep them (more scenes, gaps or
+# perturbed items per pair extend a build; the feature settings are checked by the shards' config hash).
+SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m")
+
+
+def check_resume(cfg: BuildConfig, out: str | Path) -> None:
+    """Refuse to resume a folder built with other scene options (its scenes would differ under the same names)."""
+    import json
+
+    from fact.shards import read_meta
+
+    if not (Path(out) / "meta.json").exists():
+        return
+    old = read_meta(out).extra.get("build")
+    if old is None:
+        return
+    plain = lambda c: json.loads(json.dumps(c.__dict__))  # noqa: E731  tuples as the stored lists
+    new, default = plain(cfg), plain(BuildConfig())
+    differ = [k for k in SCENE_OPTIONS if old.get(k, default[k]) != new[k]]
+    if differ:
+        was = ", ".join(f"{k} {old.get(k, default[k])} (now {new[k]})" for k in differ)
+        raise FactError(
+            f"this folder was built with {was}; resume with the same options or build into a new folder", out
+        )
+
+
 def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> dict:
     """Build (or resume) a shard folder; returns the class histogram of everything written so far."""
     from fact.features import FEATURE_NAMES
     from fact.sensors import get_sensor
     from fact.sim.simulate import simulate_scans
 
+    check_resume(cfg, out)
     meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
     # Spawned, not forked: a child forked from a process that has run OpenMP (small_gicp, torch) can hang.

@@ -1,5 +1,8 @@
 """Dataset items: perturbations hit their target epsilon, class targets stay in their class, a tiny build."""
 
+import json
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -74,3 +77,26 @@ def test_scene_spacing_follows_the_configured_range():
         # a whole number of sensor frames per scan: at most half a frame (<= 0.7 m at 14 m/s) off the range
         assert lo - 0.7 <= min(gaps) and max(gaps) <= hi + 0.7, gaps
     assert BuildConfig().spacing_m == (1.5, 4.5)  # older builds' scenes unchanged
+
+
+def test_resuming_with_other_scene_options_is_refused(tmp_path):
+    from fact.dataset import check_resume
+    from fact.errors import FactError
+
+    cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1,), styles=("corridor",), sensors=("hdl32",),
+                      n_samples=64, workers=1)  # fmt: skip
+    out = tmp_path / "shards"
+    build_dataset(cfg, out, progress=False)
+    before = sorted(p.name for p in out.iterdir())
+    check_resume(replace(cfg, n_scenes=3, gaps=(1, 2), perturbed_per_pair=2, workers=2), out)  # extends: fine
+    for change in [dict(seed=1), dict(styles=("urban",)), dict(spacing_m=(0.6, 1.4)), dict(scans_per_scene=4)]:
+        with pytest.raises(FactError, match=next(iter(change))):
+            build_dataset(replace(cfg, **change), out, progress=False)
+    assert sorted(p.name for p in out.iterdir()) == before  # nothing written
+    # a folder from before spacing_m was recorded resumes under the default spacing
+    meta = json.loads((out / "meta.json").read_text())
+    del meta["extra"]["build"]["spacing_m"]
+    (out / "meta.json").write_text(json.dumps(meta))
+    check_resume(cfg, out)
+    with pytest.raises(FactError, match="spacing_m"):
+        check_resume(replace(cfg, spacing_m=(0.6, 1.4)), out)
