@@ -76,3 +76,70 @@ def test_helpers():
     for args in [(10, 0, None, 0), (10, 5, 4, 1), (10, 5, 5, 1), (10, 9, None, 1), (10, -1, None, 1)]:
         with pytest.raises(FactError, match="frame selection"):
             frame_indices(*args)
+
+
+def _graph(path, ids, pairs, rng):
+    from fact.formats.g2o import G2OGraph, write_g2o
+
+    edges = []
+    for a, b in pairs:
+        A = rng.normal(size=(6, 6))
+        edges.append((a, b, from_xyz_rpy(*rng.normal(size=6) * 0.3), A @ A.T + np.eye(6)))
+    write_g2o(path, G2OGraph({k: np.eye(4) for k in ids}, edges))
+    return edges
+
+
+def test_pose_graph_gives_the_edges_and_their_kinds(folder, tmp_path):
+    from fact.scene import load_scene, save_scene
+
+    root, _, poses = folder
+    write_kitti_poses(root / "poses.txt", poses)
+    rng = np.random.default_rng(1)
+    written = _graph(root / "graph.g2o", [1, 2, 3, 4], [(1, 2), (2, 3), (3, 4), (1, 4)], rng)  # ids from 1
+    scene = import_folder(root / "scans", root / "poses.txt", graph_path=root / "graph.g2o")
+    assert [(e.target, e.source, e.kind) for e in scene.edges] == [
+        (0, 1, "odometry"), (1, 2, "odometry"), (2, 3, "odometry"), (0, 3, "loop")]  # fmt: skip
+    for e, (_, _, T, info) in zip(scene.edges, written, strict=True):
+        np.testing.assert_allclose(e.T, T, atol=1e-9)  # the measured edge, not the poses' relative
+        np.testing.assert_allclose(e.information, info, atol=1e-9)
+    assert np.array_equal(scene.poses, poses)  # poses still from the trajectory
+    back = load_scene(save_scene(scene, tmp_path / "scene"))
+    assert [(e.target, e.source, e.kind) for e in back.edges] == [(e.target, e.source, e.kind) for e in scene.edges]
+
+
+def test_pose_graph_over_a_selection():
+    import tempfile
+    from pathlib import Path
+
+    from fact.formats.folder import graph_edges
+
+    rng = np.random.default_rng(2)
+    with tempfile.TemporaryDirectory() as d:
+        g = Path(d) / "g.g2o"
+        _graph(g, range(6), [(0, 2), (2, 4), (1, 2), (0, 4)], rng)
+        sel = range(0, 6, 2)  # scans 0, 2, 4 of 6: edges among them, re-indexed; 1-2 dropped
+        assert [(e.target, e.source, e.kind) for e in graph_edges(g, 6, sel)] == [
+            (0, 1, "odometry"), (1, 2, "odometry"), (0, 2, "loop")]  # fmt: skip
+        _graph(g, range(3), [(0, 1), (1, 2)], rng)  # a graph of the selected scans only
+        assert len(graph_edges(g, 6, sel)) == 2
+        with pytest.raises(FactError, match=r"3 graph vertices for 5 scans \(4 selected\)"):
+            graph_edges(g, 5, range(4))
+
+
+def test_pose_graph_errors(folder):
+    root, _, poses = folder
+    write_kitti_poses(root / "poses.txt", poses)
+    rng = np.random.default_rng(3)
+    cases = [
+        ([0, 1, 2], [(0, 1)], "3 graph vertices for 4 scans"),
+        ([0, 1, 2, 4], [(0, 1)], "not consecutive"),
+        ([0, 1, 2, 3], [(0, 7)], "edge 0-7 names a vertex"),
+        ([0, 1, 2, 3], [], "no graph edges"),
+    ]
+    for ids, pairs, words in cases:
+        _graph(root / "graph.g2o", ids, pairs, rng)
+        with pytest.raises(FactError, match=words) as err:
+            import_folder(root / "scans", root / "poses.txt", graph_path=root / "graph.g2o")
+        assert "graph.g2o" in str(err.value)
+    with pytest.raises(FactError, match="not found"):
+        import_folder(root / "scans", root / "poses.txt", graph_path=root / "missing.g2o")

@@ -112,3 +112,19 @@ def test_errors(kitti):
     scan.write_bytes(scan.read_bytes() + b"\0" * 4)
     _fails("multiple of 16", scan, root=root, sequence="07", poses_path=gt)
     _fails("not a KITTI odometry root", root / "poses", root=root / "poses", sequence="07")
+
+
+def test_pose_graph_over_a_frame_selection(kitti):
+    from fact.formats.g2o import G2OGraph, write_g2o
+
+    root, scene = kitti
+    pairs = [(0, 2), (2, 4), (3, 4), (0, 4)]
+    write_g2o(root / "g.g2o", G2OGraph({k: np.eye(4) for k in range(6)},
+                                       [(a, b, from_xyz_rpy(a, b, 0, 0, 0, 0), np.eye(6)) for a, b in pairs]))  # fmt: skip
+    back = import_kitti(root, "07", poses_path=root / "poses" / "07.txt", step=2, graph_path=root / "g.g2o")
+    assert [(e.target, e.source, e.kind) for e in back.edges] == [
+        (0, 1, "odometry"),
+        (1, 2, "odometry"),
+        (0, 2, "loop"),
+    ]
+    np.testing.assert_allclose(back.edges[2].T, from_xyz_rpy(0, 4, 0, 0, 0, 0), atol=1e-9)

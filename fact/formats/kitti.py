@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.formats.folder import check_count, frame_indices, scene_from_files
+from fact.formats.folder import check_count, frame_indices, graph_edges, scene_from_files
 from fact.formats.g2o import _floats
 from fact.formats.kitti_poses import read_kitti_poses, write_kitti_poses
 from fact.formats.pointbin import write_bin
@@ -96,11 +96,13 @@ def import_kitti(
     last: int | None = None,
     step: int = 1,
     odometry: Odometry | None = None,
+    graph_path: str | Path | None = None,
 ) -> Scene:
     """Scene from a KITTI odometry sequence; scans first..last (inclusive) by step.
 
     Ground truth comes from ROOT/poses/XX.txt when present; estimated poses from ``poses_path``
-    (KITTI cam0 convention), else from ``odometry(scans, sensor)``.
+    (KITTI cam0 convention), else from ``odometry(scans, sensor)``. ``graph_path``: a g2o pose graph
+    in the lidar frame over all the sequence's scans or the selected ones (folder.graph_edges).
     """
     root = Path(root)
     if not (root / "sequences").is_dir():
@@ -123,6 +125,9 @@ def import_kitti(
         check_count(len(times), len(files), seq_dir / "times.txt", "timestamps")
         timestamps = times[list(sel)]
     meta = {"source": "kitti", "root": str(root), "sequence": seq, "first": first, "last": last, "step": step}
+    edges = None
+    if graph_path is not None:
+        edges, meta["graph"] = graph_edges(graph_path, len(files), sel), str(graph_path)
     return scene_from_files(
         [files[i] for i in sel],
         get_sensor(sensor),
@@ -130,6 +135,7 @@ def import_kitti(
         gt_poses=gt,
         timestamps=timestamps,
         odometry=odometry,
+        edges=edges,
         name=f"kitti-{seq}",
         meta=meta,
     )
