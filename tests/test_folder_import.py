@@ -135,6 +135,8 @@ def test_pose_graph_errors(folder):
         ([0, 1, 2, 4], [(0, 1)], "not consecutive"),
         ([0, 1, 2, 3], [(0, 7)], "edge 0-7 names a vertex"),
         ([0, 1, 2, 3], [], "no graph edges"),
+        ([0, 1, 2, 3], [(1, 1)], "joins a vertex to itself"),
+        ([0, 1, 2, 3], [(0, 1), (1, 2), (1, 0)], "more than one edge between scans 0 and 1"),
     ]
     for ids, pairs, words in cases:
         _graph(root / "graph.g2o", ids, pairs, rng)

@@ -58,9 +58,15 @@ def graph_edges(path: str | Path, n_all: int, sel: Sequence[int] | None = None) 
     for a, b, T, info in graph.edges:
         if a not in graph.vertices or b not in graph.vertices:
             raise FactError(f"graph edge {a}-{b} names a vertex that is not in the file", path)
+        if a == b:
+            raise FactError(f"graph edge {a}-{b} joins a vertex to itself", path)
         i, j = index.get(a - ids[0]), index.get(b - ids[0])
         if i is not None and j is not None:
             edges.append(Edge(i, j, T, "odometry" if abs(i - j) == 1 else "loop", info))
+    pairs = [frozenset(e.key) for e in edges]
+    if len(set(pairs)) < len(pairs):
+        dup = next(p for p in pairs if pairs.count(p) > 1)
+        raise FactError(f"the graph has more than one edge between scans {' and '.join(map(str, sorted(dup)))}", path)
     if not edges:
         raise FactError("no graph edges between the scans kept", path)
     return edges
