@@ -18,6 +18,7 @@ both sensors appear. Items are keyed ``scene:target-source:source``; a restarted
 from __future__ import annotations
 
 import hashlib
+import json
 import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,7 +36,7 @@ from fact.geometry import (
     relative,
     synthetic_perturbation,
 )
-from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
+from fact.shards import Sample, ShardMeta, ShardWriter, config_hash, read_meta
 
 STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
 SENSORS = ("hdl32", "hdl64")
@@ -179,10 +180,6 @@ SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m")
 
 def check_resume(cfg: BuildConfig, out: str | Path) -> None:
     """Refuse to resume a folder built with other scene options (its scenes would differ under the same names)."""
-    import json
-
-    from fact.shards import read_meta
-
     if not (Path(out) / "meta.json").exists():
         return
     old = read_meta(out).extra.get("build")

@@ -46,27 +46,28 @@ def graph_edges(path: str | Path, n_all: int, sel: Sequence[int] | None = None) 
     graph = read_g2o(path)
     ids = sorted(graph.vertices)
     if len(ids) == n_all:
-        index = {k: k for k in range(n_all)} if sel is None else {k: i for i, k in enumerate(sel)}
+        kept = range(n_all) if sel is None else sel
     elif sel is not None and len(ids) == len(sel):
-        index = {k: k for k in range(len(sel))}
+        kept = range(len(sel))
     else:
-        kept = "" if sel is None else f" ({len(sel)} selected)"
-        raise FactError(f"{len(ids)} graph vertices for {n_all} scans{kept}", path)
+        selected = "" if sel is None else f" ({len(sel)} selected)"
+        raise FactError(f"{len(ids)} graph vertices for {n_all} scans{selected}", path)
     if ids != list(range(ids[0], ids[0] + len(ids))):
         raise FactError("graph vertex ids are not consecutive integers", path)
-    edges = []
+    index = {k: i for i, k in enumerate(kept)}  # graph position -> scene scan
+    edges, seen = [], set()
     for a, b, T, info in graph.edges:
         if a not in graph.vertices or b not in graph.vertices:
             raise FactError(f"graph edge {a}-{b} names a vertex that is not in the file", path)
         if a == b:
             raise FactError(f"graph edge {a}-{b} joins a vertex to itself", path)
         i, j = index.get(a - ids[0]), index.get(b - ids[0])
-        if i is not None and j is not None:
-            edges.append(Edge(i, j, T, "odometry" if abs(i - j) == 1 else "loop", info))
-    pairs = [frozenset(e.key) for e in edges]
-    if len(set(pairs)) < len(pairs):
-        dup = next(p for p in pairs if pairs.count(p) > 1)
-        raise FactError(f"the graph has more than one edge between scans {' and '.join(map(str, sorted(dup)))}", path)
+        if i is None or j is None:
+            continue
+        if (pair := frozenset((i, j))) in seen:
+            raise FactError(f"the graph has more than one edge between scans {min(i, j)} and {max(i, j)}", path)
+        seen.add(pair)
+        edges.append(Edge(i, j, T, "odometry" if abs(i - j) == 1 else "loop", info))
     if not edges:
         raise FactError("no graph edges between the scans kept", path)
     return edges
@@ -91,9 +92,9 @@ def scene_from_files(
         if odometry is None:
             raise FactError("no estimated poses: give a poses file or run odometry")
         poses, odo_edges = odometry(scans, sensor)
-    else:
-        odo_edges = odometry_edges(poses)
-    edges = odo_edges if edges is None else edges
+        edges = odo_edges if edges is None else edges
+    elif edges is None:
+        edges = odometry_edges(poses)
     scene = Scene(scans, poses, edges, sensor, gt_poses, name, timestamps, meta or {})
     scene.validate()
     return scene
