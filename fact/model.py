@@ -13,6 +13,8 @@ depend on the scale).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -75,10 +77,19 @@ class ModelConfig:
 PRESETS = {"paper": ModelConfig.paper, "small": ModelConfig.small}
 
 
-def flush_denormals() -> None:
-    """Flush subnormal floats to zero, process-wide: subnormal activations made forwards ~3.7x and later training
-    epochs 3-4x slower on this CPU (measured in session 4), with identical predictions."""
+@contextmanager
+def denormals_flushed() -> Iterator[None]:
+    """Flush subnormal floats to zero inside the block only (this thread), then turn flushing off again.
+
+    Subnormal activations made forwards ~3.7x and later training epochs 3-4x slower on this CPU (measured in
+    session 4), with identical predictions. Never left on: scipy's cKDTree crashed the process (segfault) building
+    a tree over a real HDL-32E scan with flushing on, and feature extraction runs in the same process.
+    """
     torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 def model_config(name: str, **overrides) -> ModelConfig:

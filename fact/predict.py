@@ -16,7 +16,7 @@ from tqdm import tqdm
 
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
-from fact.model import flush_denormals
+from fact.model import denormals_flushed
 from fact.modelio import LoadedModel, load_model, with_prior
 from fact.pair import PairFeatures, extract_pair_features
 from fact.scene import Edge, Scene
@@ -66,7 +66,6 @@ class Predictor:
         self.seed = seed
         if threads:
             torch.set_num_threads(threads)
-        flush_denormals()
 
     @property
     def model_id(self) -> str:
@@ -99,14 +98,15 @@ class Predictor:
         coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
         n_all, n = coords.shape[1], self.n_points
         model = self.loaded.model
-        if n >= n_all:
-            probs = torch.softmax(model(coords, x), -1)
-        else:
-            gen = torch.Generator().manual_seed(self.seed)
-            probs = 0
-            for _ in range(TTA_DRAWS):
-                idx = torch.randperm(n_all, generator=gen)[:n]
-                probs = probs + torch.softmax(model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
+        with denormals_flushed():
+            if n >= n_all:
+                probs = torch.softmax(model(coords, x), -1)
+            else:
+                gen = torch.Generator().manual_seed(self.seed)
+                probs = 0
+                for _ in range(TTA_DRAWS):
+                    idx = torch.randperm(n_all, generator=gen)[:n]
+                    probs = probs + torch.softmax(model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
         return with_prior(probs.numpy(), self.loaded.class_prior)
 
     def score_pair(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel) -> tuple[np.ndarray, PairFeatures]:

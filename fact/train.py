@@ -28,7 +28,7 @@ from tqdm.auto import tqdm
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
 from fact.losses import get_loss
-from fact.model import ModelConfig, PointTransformerNet, build_model, flush_denormals, model_config
+from fact.model import ModelConfig, PointTransformerNet, build_model, denormals_flushed, model_config
 from fact.modelio import load_model, save_model, with_prior
 from fact.seed import rng_state, seed_everything, seed_worker, set_rng_state
 from fact.shards import FeatureDataset, ShardMeta, collate, read_meta, shard_files, split_scenes
@@ -296,13 +296,17 @@ def build_network(config: TrainConfig, meta: ShardMeta) -> ModelConfig:
 
 def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
     """Train (or resume) as configured; returns the best epoch, its validation metrics and the output paths."""
+    with denormals_flushed():
+        return _train(config, on_epoch_end)
+
+
+def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None) -> dict[str, Any]:
     out = Path(config.out)
     last_path, best_path = out / "last.pt", out / "best.pt"
     if last_path.exists() and not config.resume:
         raise FactError("holds a checkpoint; pass resume to continue it or choose another output folder", out)
     if config.threads:
         torch.set_num_threads(config.threads)
-    flush_denormals()
     seed_everything(config.seed)
     device = resolve_device(config.device)
     meta = read_meta(config.data[0])
