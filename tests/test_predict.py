@@ -68,6 +68,17 @@ def test_score_pair_and_scene(weights, scene):
     assert pred.score_edge(scene, scene.edges[0]).probabilities == pytest.approx(preds[0].probabilities, abs=1e-6)
 
 
+def subnormals_kept() -> bool:
+    return float(np.float64(1e-300) * np.float64(1e-15)) != 0.0  # 1e-315 is subnormal
+
+
+def test_scoring_leaves_subnormal_flushing_off(weights, scene):
+    """Flushing is on only inside forwards: left on, it crashed scipy's cKDTree on a real scan."""
+    pred = Predictor(weights)
+    pred.score_pair(scene.scans[0].points, scene.scans[1].points, scene.edges[0].T, scene.sensor)
+    assert subnormals_kept()
+
+
 def test_predict_cli(weights, scene, tmp_path):
     save_scene(scene, tmp_path / "s")
     assert run_app(app, "fact", ["predict", str(tmp_path / "s"), "--model", str(weights)]) == 0

@@ -152,3 +152,23 @@ def test_scan_timing_in_a_world():
         dt = (time.perf_counter() - t) / len(poses)
         print(f"{sensor.name}: {dt * 1e3:.1f} ms per scan, {np.mean(n):.0f} points ({world.n_triangles} triangles)")
         assert dt < 2.0 and min(n) > 0.3 * sensor.beams * sensor.azimuth_steps
+
+
+def test_range_noise_and_beam_bias_overrides():
+    """A set sigma replaces the sensor's; a per-beam bias shifts each beam's ranges by one fixed offset."""
+
+    def residuals(effects, seed=1):
+        lidar = Lidar(wall(10.0), HDL32E, effects=effects)
+        scan = lidar.scan(np.eye(4), np.random.default_rng(seed))
+        r = ranges(scan)
+        beam = np.abs(elevation(scan)[:, None] - lidar.elevations[None]).argmin(1)
+        return r - 10.0 * r / scan.points[:, 0].astype(np.float64), beam, lidar
+
+    noisy, _, _ = residuals(replace(IDEAL, range_noise=True, range_noise_m=0.04))
+    assert abs(noisy.std() - 0.04) < 0.004
+    biased, beam, lidar = residuals(replace(IDEAL, beam_range_bias_m=0.02))
+    assert np.abs(lidar.beam_bias).max() > 0.01
+    for b in np.unique(beam):  # without noise every return of a beam sits at its bias
+        np.testing.assert_allclose(biased[beam == b], lidar.beam_bias[b], atol=1e-4)
+    again, _, lidar2 = residuals(replace(IDEAL, beam_range_bias_m=0.02), seed=2)
+    np.testing.assert_array_equal(lidar.beam_bias, lidar2.beam_bias)  # fixed per sensor, not per scan

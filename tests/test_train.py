@@ -53,6 +53,7 @@ def toy_config(data, out, **kw):
 
 def test_smoke_training_learns_toy_set(toy, tmp_path):
     result = train(toy_config(toy, tmp_path, epochs=3))
+    assert float(np.float64(1e-300) * np.float64(1e-15)) != 0.0  # subnormal flushing is off again
     ds = FeatureDataset(toy, scenes=SCENES["train_scenes"])
     loaded = load_model(tmp_path / "model.pt", feature_names=list(TOY_FEATURES), task="pcr")
     metrics = evaluate(loaded.model, eval_loader(ds, 16))

@@ -22,7 +22,9 @@ from fact.sim.worlds import World
 class LidarEffects:
     """Sensor imperfections; ``LidarEffects.ideal()`` turns them all off."""
 
-    range_noise: bool = True  # Gaussian along the ray, sigma = sensor.range_noise_m
+    range_noise: bool = True  # Gaussian along the ray, sigma = range_noise_m
+    range_noise_m: float | None = None  # None: the sensor's own sigma (sensor.range_noise_m)
+    beam_range_bias_m: float = 0.0  # std of a fixed per-beam range offset (a laser's residual distance calibration)
     footprint_rad: float = 1.0e-3  # beam divergence: extra noise 0.5 * div * r * tan(incidence) ...
     footprint_cap_m: float = 0.03  # ... capped here
     random_drop: float = 0.07  # drop probability of any return
@@ -36,7 +38,7 @@ class LidarEffects:
     @classmethod
     def ideal(cls) -> LidarEffects:
         """Exact ranges, no drops, nominal beams, fixed azimuths."""
-        return cls(False, 0.0, 0.0, 0.0, 80.0, 0.0, False, 0.0, False, 0.0)
+        return cls(False, None, 0.0, 0.0, 0.0, 0.0, 80.0, 0.0, False, 0.0, False, 0.0)
 
 
 class RayScene:
@@ -86,6 +88,7 @@ class Lidar:
         rng = np.random.default_rng([seed, zlib.crc32(sensor.name.encode())])
         self.elevations = sensor.elevations() + rng.normal(0.0, 1.0, sensor.beams) * effects.elevation_jitter_rad
         self.beam_gain = np.clip(1.0 + rng.normal(0.0, 0.08, sensor.beams) * (effects.intensity_noise > 0), 0.7, 1.3)
+        self.beam_bias = rng.normal(0.0, 1.0, sensor.beams) * effects.beam_range_bias_m
         self._cos_el, self._sin_el = np.cos(self.elevations), np.sin(self.elevations)
 
     def directions(self, phase: float = 0.0) -> np.ndarray:
@@ -109,9 +112,11 @@ class Lidar:
         cos_i = np.clip(np.abs(((normal[hit] @ R) * d).sum(1)), 1e-3, 1.0)  # normals into the sensor frame
         refl = self.scene.reflectivity[prim]
         n = len(r)
+        if fx.beam_range_bias_m:
+            r = r + self.beam_bias[hit % s.beams]
         if fx.range_noise:
             sigma = np.hypot(
-                s.range_noise_m,
+                s.range_noise_m if fx.range_noise_m is None else fx.range_noise_m,
                 np.minimum(fx.footprint_cap_m, 0.5 * fx.footprint_rad * r * np.sqrt(1.0 / cos_i**2 - 1.0)),
             )
             r = r + rng.normal(0.0, 1.0, n) * sigma
