@@ -34,6 +34,16 @@ def crop_range(points: np.ndarray, sensor: SensorModel | None) -> np.ndarray:
 # metres apart converge from the constant-velocity guess (wider still for the first pair, which has none).
 COARSE = {"voxel": 1.0, "max_corr": 2.5}
 COARSE_FIRST_MAX_CORR = 6.0
+# Last stage of a re-registration (a fix, not odometry): from the 0.25 m voxel result, which sat 2-5 cm off in
+# a car park and in a real HDL-32E pair, 0.1 m voxels reach ~1 cm (session 9; ~0.03-0.15 s more per pair).
+FINE = {"voxel": 0.1, "max_corr": 0.3}
+
+
+def reregister(source: np.ndarray, target: np.ndarray, init: np.ndarray, *, coarse: bool = False) -> RegResult:
+    """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported)."""
+    guess = register(source, target, init, "gicp", **COARSE).T if coarse else init
+    guess = register(source, target, guess, "gicp").T
+    return register(source, target, guess, "gicp", **FINE)
 
 
 def _chained(

@@ -246,7 +246,7 @@ class Review:
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
-        from fact.odometry import ODOMETRY_DEFAULTS, crop_range
+        from fact.odometry import FINE, ODOMETRY_DEFAULTS, crop_range, reregister
         from fact.registration import register
 
         s = self.states[k]
@@ -254,9 +254,9 @@ class Review:
         init = s.edge.T if init is None else np.asarray(init, dtype=np.float64)
         src = crop_range(self.scene.scans[s.edge.source].points, self.scene.sensor)
         tgt = crop_range(self.scene.scans[s.edge.target].points, self.scene.sensor)
-        kw = ODOMETRY_DEFAULTS.get(method, {})
-        before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose
-        res = register(src, tgt, init, method, **kw)
+        kw = FINE if method == "gicp" else ODOMETRY_DEFAULTS.get(method, {})
+        before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose, as after
+        res = reregister(src, tgt, init) if method == "gicp" else register(src, tgt, init, method, **kw)
         pred, feats, err = self._score(k, res.T)
         return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err)
 
@@ -296,11 +296,10 @@ class Review:
         """The paper's demo in one undoable step: replace every unreviewed edge flagged >= min_class.
 
         'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison);
-        'reregister' registers the pair again, by GICP after a coarse stage, from a motion-model guess
+        'reregister' registers the pair again, by GICP between a coarse and a fine stage, from a motion-model guess
         (the neighbouring odometry edge's T) for odometry edges and from the current T for loops.
         """
-        from fact.odometry import COARSE, crop_range
-        from fact.registration import register
+        from fact.odometry import crop_range, reregister
 
         if variant == "gt" and self.scene.gt_poses is None:
             raise FactError("the scene has no ground truth to fix edges with")
@@ -318,8 +317,7 @@ class Review:
             else:
                 src = crop_range(self.scene.scans[e.source].points, self.scene.sensor)
                 tgt = crop_range(self.scene.scans[e.target].points, self.scene.sensor)
-                guess = register(src, tgt, guesses[k], "gicp", **COARSE).T
-                T = register(src, tgt, guess, "gicp").T
+                T = reregister(src, tgt, guesses[k], coarse=True).T
             changes[k] = (T, self._score(k, T)[0], "fixed")
             if progress is not None:
                 progress(n + 1, len(todo))

@@ -88,3 +88,18 @@ def test_read_transform(tmp_path, text, match):
     else:
         with pytest.raises(FactError, match=match):
             read_transform(path)
+
+
+def test_reregister_reaches_the_reference_on_the_real_pair():
+    """From a 0.36 m / 1.7 degree offset; the 0.25 m voxel stage alone stopped 4.8 cm from the reference."""
+    from fact.formats.pointcloud import read_scan
+    from fact.odometry import crop_range, reregister
+    from fact.sensors import get_sensor
+
+    sensor = get_sensor("hdl32")
+    tgt, src = (crop_range(read_scan(p).points, sensor) for p in (TARGET, SOURCE))
+    T = read_transform(T_FILE)
+    res = reregister(src, tgt, T @ from_xyz_rpy(0.3, -0.2, 0.0, 0.0, 0.0, 0.03), coarse=True)
+    D = T - res.T
+    eps = np.linalg.norm(src.astype(np.float64) @ D[:3, :3].T + D[:3, 3], axis=1).mean()
+    assert eps < 0.025 and res.fitness > 0.8
