@@ -51,12 +51,16 @@ lint: $(STAMP)
 # eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
 # A second set, scenes/eval/errors/*.yaml, has no registration: every edge carries an error of a uniformly drawn
 # class about a random axis (as a poses file with injected errors gives); `make eval` scores it into eval/errors.
+# A third, eval/real: errors of every class injected into the one real pair (scenes/real/hdl32_pair, `fact probe`).
+REAL_PAIR := scenes/real/hdl32_pair
 EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) factviz/demo.yaml
 ERROR_RECIPES ?= $(wildcard scenes/eval/errors/*.yaml)
 simulated = $$(for r in $(1); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done)
 eval: $(STAMP)
 	$(VENV)/bin/fact eval $(call simulated,$(EVAL_RECIPES)) --out eval --features eval/features $(EVAL_ARGS)
 	$(VENV)/bin/fact eval $(call simulated,$(ERROR_RECIPES)) --out eval/errors --features eval/errors/features $(EVAL_ARGS)
+	$(VENV)/bin/fact probe $(REAL_PAIR)/target.ply $(REAL_PAIR)/source.ply --transform $(REAL_PAIR)/T_target_source.txt \
+	  --sensor hdl32 --per-class 20 --out eval/real $(EVAL_ARGS)
 
 # The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.

@@ -103,3 +103,14 @@ def test_reregister_reaches_the_reference_on_the_real_pair():
     D = T - res.T
     eps = np.linalg.norm(src.astype(np.float64) @ D[:3, :3].T + D[:3, 3], axis=1).mean()
     assert eps < 0.025 and res.fitness > 0.8
+
+
+def test_probe_refuses_nothing_to_inject():
+    from fact.probe import probe_pair
+    from fact.sensors import get_sensor
+
+    pts = np.zeros((10, 3))
+    with pytest.raises(FactError, match="per_class"):
+        probe_pair(pts, pts, np.eye(4), get_sensor("hdl32"), predictor=None, per_class=0)
+    with pytest.raises(FactError, match="no returns"):
+        probe_pair(pts, pts, np.eye(4), get_sensor("hdl32"), predictor=None)
