@@ -7,6 +7,8 @@ import json
 import math
 import multiprocessing as mp
 import os
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -165,10 +167,19 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
 def edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int):
     """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers."""
     _JOB.update(scene=scene, edges=edges, predictor=predictor)
+    # Unlike multiprocessing.Pool, which waits forever for a worker that died, the executor raises.
+    ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
+    done = 0
     try:
-        with mp.get_context("fork").Pool(workers) as pool:
-            yield from pool.imap(_features_job, range(len(edges)))
+        for f in ex.map(_features_job, range(len(edges))):
+            yield f
+            done += 1
+    except BrokenProcessPool:
+        e = edges[done]
+        raise FactError(f"a feature worker died (a crash, or the memory limit) on edge {e.target}-{e.source}; "
+                        "nothing was written") from None  # fmt: skip
     finally:
+        ex.shutdown(wait=True, cancel_futures=True)  # a stopped caller leaves no queued edges running
         _JOB.clear()
 
 

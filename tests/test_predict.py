@@ -3,14 +3,18 @@
 import dataclasses
 import hashlib
 import json
+import os
+import threading
 
 import numpy as np
 import pytest
 import torch
 from simdrive import urban_drive
 
+from fact import predict as predict_module
 from fact.cli import app
 from fact.cliutil import run_app
+from fact.errors import FactError
 from fact.features import FEATURE_NAMES
 from fact.geometry import CLASS_BOUNDS_M
 from fact.model import ModelConfig, build_model
@@ -77,6 +81,27 @@ def test_scoring_leaves_subnormal_flushing_off(weights, scene):
     pred = Predictor(weights)
     pred.score_pair(scene.scans[0].points, scene.scans[1].points, scene.edges[0].T, scene.sensor)
     assert subnormals_kept()
+
+
+def _die(k):
+    os._exit(3)  # a worker killed mid-edge, as by a segfault or the out-of-memory killer
+
+
+def test_a_dead_feature_worker_fails_the_prediction_instead_of_hanging(weights, scene, monkeypatch):
+    monkeypatch.setattr(predict_module, "_features_job", _die)  # the forked workers inherit the patch
+    outcome = []
+
+    def run():
+        try:
+            predict_scene(scene, Predictor(weights), progress=False)
+        except FactError as e:
+            outcome.append(str(e))
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    t.join(timeout=120)
+    assert not t.is_alive(), "predict_scene hung on a dead worker"
+    assert outcome and "worker died" in outcome[0] and "edge 0-1" in outcome[0]
 
 
 def test_predict_cli(weights, scene, tmp_path):
