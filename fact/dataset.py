@@ -20,6 +20,10 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing as mp
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -216,13 +220,13 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
             sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
             odo = None
             if cfg.task == "pcr":
-                with ctx.Pool(1) as pool:
-                    odo = pool.apply(_odometry, (list(scene.scans), sensor, method, scene.gt_poses[0]))
+                with _pool(1, ctx) as ex:
+                    odo = ex.submit(_odometry, list(scene.scans), sensor, method, scene.gt_poses[0]).result()
             state = dict(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
                          odometry=odo, method=method)  # fmt: skip
-            with ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(state,)) as pool:
+            with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state,)) as ex:
                 bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
-                for it, sample in zip(items, pool.imap(_item, items, chunksize=2)):
+                for it, sample in zip(items, ex.map(_item, items, chunksize=2)):
                     if sample is None:
                         writer.skip(it[0])
                     else:
@@ -231,6 +235,20 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
                 bar.close()
             writer.flush()
     return class_histogram(out)
+
+
+@contextmanager
+def _pool(workers: int, ctx, **kw) -> Iterator[ProcessPoolExecutor]:
+    """Worker processes that fail the build when one dies (multiprocessing.Pool waits forever); queued work is
+    dropped on the way out, and what was written stays for a resumed build."""
+    ex = ProcessPoolExecutor(workers, mp_context=ctx, **kw)
+    try:
+        yield ex
+    except BrokenProcessPool:
+        raise FactError("a dataset worker died (a crash, or the memory limit); run the same command again to "
+                        "resume from the written shards") from None  # fmt: skip
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
 
 
 def class_histogram(root: str | Path) -> dict:
