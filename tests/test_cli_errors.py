@@ -130,3 +130,14 @@ def test_malformed_tr_line(kitti_root, capsys):
 def test_unreadable_scene_folder(tmp_path, capsys):
     (tmp_path / "notascene").mkdir()
     _fail(["export", tmp_path / "notascene", "--out", tmp_path / "out"], capsys, tmp_path / "out", "scene.yaml")
+
+
+@pytest.mark.parametrize(
+    "option, value, needle",
+    [("--gaps", "1,x", "--gaps wants positive integers"), ("--gaps", "0,2", "--gaps wants positive integers"),
+     ("--spacing", "1.5", "--spacing wants LO,HI"), ("--spacing", "a,b", "--spacing wants LO,HI"),
+     ("--spacing", "3,1", "0 < LO <= HI")],
+)  # fmt: skip
+def test_dataset_build_number_lists(tmp_path, capsys, option, value, needle):
+    out = tmp_path / "shards"
+    _fail(["dataset", "build", "--out", out, option, value], capsys, out, needle)
