@@ -1,9 +1,12 @@
 """PLY / PCD / bin point files: exact round trips, foreign layouts, and errors naming the file."""
 
+import struct
+
 import numpy as np
 import pytest
 
 from fact.errors import FactError
+from fact.formats.lzf import lzf_decompress
 from fact.formats.pointcloud import LazyScans, read_cloud, read_pcd, read_ply, read_scan, write_points
 
 
@@ -147,6 +150,33 @@ def test_bad_files_name_the_file(tmp_path):
     _fails(tmp_path / "empty.bin", "no points")
 
 
+def test_lzf_by_hand():
+    # literal "abc", then a reference of length 4 + 2 one byte back (overlapping its output), then literal "d"
+    data = bytes([2]) + b"abc" + bytes([4 << 5, 0]) + bytes([0]) + b"d"
+    assert lzf_decompress(data, 10) == b"abc" + b"c" * 6 + b"d"
+    # a reference of length 2 + 2 four bytes back (a plain copy), then one of length 7 + 1 + 2 (extra byte)
+    data = bytes([3]) + b"wxyz" + bytes([2 << 5, 3]) + bytes([7 << 5, 1, 7])
+    assert lzf_decompress(data, 18) == b"wxyz" * 4 + b"wx"
+    with pytest.raises(ValueError, match="header says"):
+        lzf_decompress(bytes([0]) + b"a", 2)
+
+
+def test_we_read_open3d_binary_compressed_pcd(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    rng = np.random.default_rng(4)
+    pts = (rng.normal(size=(5000, 3)) * 20).astype(np.float64)
+    pts[:2500] = np.round(pts[:2500], 1)  # repeated values: LZF back references
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.colors = o3d.utility.Vector3dVector(rng.uniform(size=(5000, 3)))
+    path = tmp_path / "c.pcd"
+    assert o3d.io.write_point_cloud(str(path), pc, compressed=True)
+    assert b"DATA binary_compressed" in path.read_bytes()[:400]
+    c = read_cloud(path)
+    np.testing.assert_allclose(c.points, pts, rtol=0, atol=1e-4)  # open3d stores float32
+    ours_plain = np.asarray(o3d.io.read_point_cloud(str(path)).colors)
+    np.testing.assert_allclose(c.colors / 255.0, ours_plain, atol=1 / 255 + 1e-6)
+
+
 def test_malformed_headers_and_data(tmp_path):
     ply = "ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
     (tmp_path / "short.ply").write_text(ply + "1 2 3\n4 5\n")
@@ -167,8 +197,13 @@ def test_malformed_headers_and_data(tmp_path):
     (tmp_path / "trunc.ply").write_bytes(binply.encode() + b"\0" * 20)
     _fails(tmp_path / "trunc.ply", "truncated")
     pcd = "VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\n"
-    (tmp_path / "comp.pcd").write_bytes((pcd + "DATA binary_compressed\n").encode() + b"\0" * 16)
-    _fails(tmp_path / "comp.pcd", "binary_compressed is not supported", line=9)
+    comp = (pcd + "DATA binary_compressed\n").encode()
+    (tmp_path / "comp.pcd").write_bytes(comp + struct.pack("<II", 14, 12) + bytes([11]) + b"\0" * 11)
+    _fails(tmp_path / "comp.pcd", "truncated: 12 of 14")
+    (tmp_path / "comp2.pcd").write_bytes(comp + struct.pack("<II", 2, 12) + bytes([0x20, 0x05]))
+    _fails(tmp_path / "comp2.pcd", "corrupt binary_compressed data: back reference outside")
+    (tmp_path / "comp3.pcd").write_bytes(comp + struct.pack("<II", 13, 16) + bytes([11]) + b"\0" * 12)
+    _fails(tmp_path / "comp3.pcd", "holds 16 bytes, 1 points need 12")
     (tmp_path / "size.pcd").write_text(pcd.replace("SIZE 4 4 4", "SIZE 4 4") + "DATA ascii\n1 2 3\n")
     _fails(tmp_path / "size.pcd", "SIZE has 2 entries for 3 FIELDS", line=3)
     (tmp_path / "key.pcd").write_text("COLOR red\n" + pcd + "DATA ascii\n1 2 3\n")

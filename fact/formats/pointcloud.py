@@ -2,11 +2,12 @@
 
 PLY: ascii, binary_little_endian and binary_big_endian; the vertex element's x, y, z (float or
 double), optional intensity and uchar red/green/blue; other properties and elements are skipped.
-PCD: DATA ascii and binary (binary_compressed is refused); FIELDS x y z [intensity] [rgb].
+PCD: DATA ascii, binary and binary_compressed (PCL's LZF); FIELDS x y z [intensity] [rgb], others skipped.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
+from fact.formats.lzf import lzf_decompress
 from fact.formats.pointbin import check_points, read_bin, write_bin
 from fact.scene import Scan, ScanFiles
 
@@ -259,8 +261,6 @@ def read_pcd(path: str | Path) -> Cloud:
         w, h = head.get("WIDTH", (["0"], None)), head.get("HEIGHT", (["1"], None))
         n_points = _int(w[0][0], path, w[1]) * _int(h[0][0], path, h[1])
     mode = (head["DATA"][0] or [""])[0].lower()
-    if mode == "binary_compressed":
-        raise FactError("PCD DATA binary_compressed is not supported (save as binary or ascii)", path, len(lines))
     if mode == "ascii":
         table = _ascii_rows(data, offset, len(lines) + 1, n_points, sum(counts), path)
         starts = np.cumsum([0, *counts])
@@ -274,9 +274,35 @@ def read_pcd(path: str | Path) -> Cloud:
         )
         rec = _binary_rows(data, offset, dtype, n_points, path)
         fields = {nm: rec[f"f{i}"][:, 0].astype(dtypes[i]) for i, nm in enumerate(names)}
+    elif mode == "binary_compressed":
+        fields = _compressed_columns(data, offset, names, dtypes, counts, n_points, path)
     else:
-        raise FactError(f"unknown PCD DATA mode {mode!r} (expected ascii or binary)", path, len(lines))
+        raise FactError(f"unknown PCD DATA mode {mode!r} (expected ascii, binary or binary_compressed)", path,
+                        len(lines))  # fmt: skip
     return _cloud(fields, path, ("rgb",) if "rgb" in fields else ("rgba",))
+
+
+def _compressed_columns(data: bytes, offset: int, names, dtypes, counts, n_points: int, path: Path) -> dict:
+    """PCL's binary_compressed body: two uint32 sizes, then LZF data that decodes to one column per field."""
+    if len(data) < offset + 8:
+        raise FactError("binary_compressed data is truncated (no sizes)", path)
+    packed, raw = struct.unpack_from("<II", data, offset)
+    payload = data[offset + 8 : offset + 8 + packed]
+    if len(payload) < packed:
+        raise FactError(f"binary_compressed data is truncated: {len(payload)} of {packed} bytes", path)
+    want = n_points * sum(dt.itemsize * c for dt, c in zip(dtypes, counts, strict=True))
+    if raw != want:
+        raise FactError(f"binary_compressed data holds {raw} bytes, {n_points} points need {want}", path)
+    try:
+        buf = lzf_decompress(payload, raw)
+    except ValueError as e:
+        raise FactError(f"corrupt binary_compressed data: {e}", path) from None
+    fields, pos = {}, 0
+    for nm, dt, c in zip(names, dtypes, counts, strict=True):
+        col = np.frombuffer(buf, dt.newbyteorder("<"), n_points * c, pos).reshape(n_points, c)
+        fields[nm] = col[:, 0].astype(dt)
+        pos += col.nbytes
+    return fields
 
 
 def write_pcd(
