@@ -41,6 +41,12 @@ def test_read_scan_round_trip(tmp_path, ext):
     scan = read_scan(f)
     assert scan.points.dtype == np.float32 and np.array_equal(scan.points, pts)
     assert np.array_equal(scan.intensity, inten)
+    pts[[1, 4]] = 0.0  # no-return markers: left out, the intensities of the rest stay with their points
+    pts[2] = [0.0, 0.0, 1.0]  # a point with zeros in it is a point
+    write_points(f, pts, inten)
+    scan = read_scan(f)
+    keep = np.r_[0, 2, 3, 5 : len(pts)]
+    assert np.array_equal(scan.points, pts[keep]) and np.array_equal(scan.intensity, inten[keep])
 
 
 def test_ply_skips_other_properties_and_elements(tmp_path):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.pointcloud import read_cloud
+from fact.formats.pointcloud import read_cloud, read_scan
 from fact.formats.transform import read_transform
 from fact.geometry import from_xyz_rpy
 
@@ -35,7 +35,8 @@ def test_the_real_ply_reads_with_its_quirks():
     cloud = read_cloud(SOURCE)  # CloudCompare binary PLY: float xyz and a 'scalar_intensity' property
     assert cloud.points.shape == (69792, 3) and cloud.intensity is not None
     r = np.linalg.norm(cloud.points, axis=1)
-    assert 4000 < int((r == 0).sum()) < 6000  # no-return markers at the sensor origin
+    assert 4000 < int((r == 0).sum()) < 6000  # no-return markers at the sensor origin ...
+    assert len(read_scan(SOURCE).points) == int((r > 0).sum())  # ... which a scan leaves out
     T = read_transform(T_FILE)
     assert np.abs(T[:3, 3] - [0.4889, 0.1212, -0.0253]).max() < 1e-3
 
@@ -92,7 +93,6 @@ def test_read_transform(tmp_path, text, match):
 
 def test_reregister_reaches_the_reference_on_the_real_pair():
     """From a 0.36 m / 1.7 degree offset; the 0.25 m voxel stage alone stopped 4.8 cm from the reference."""
-    from fact.formats.pointcloud import read_scan
     from fact.odometry import crop_range, reregister
     from fact.sensors import get_sensor
 

@@ -366,9 +366,17 @@ def read_cloud(path: str | Path) -> Cloud:
 
 
 def read_scan(path: str | Path) -> Scan:
-    """Read a point file as a Scan (float32 points, intensity when the file has it)."""
+    """Read a point file as a Scan (float32 points, intensity when the file has it).
+
+    Points at exactly (0, 0, 0), the marker some drivers write for a beam without a return, are left out:
+    they are not measurements, and merged into a map they pile up along the trajectory.
+    """
     cloud = read_cloud(path)
-    return Scan(np.ascontiguousarray(cloud.points, dtype=np.float32), cloud.intensity)
+    points, intensity = cloud.points, cloud.intensity
+    hit = np.any(points != 0, axis=1)
+    if not hit.all():
+        points, intensity = points[hit], None if intensity is None else intensity[hit]
+    return Scan(np.ascontiguousarray(points, dtype=np.float32), intensity)
 
 
 def write_points(
