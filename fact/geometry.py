@@ -77,6 +77,26 @@ def exp_se3(xi: np.ndarray) -> np.ndarray:
     return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
 
 
+ROTATION_TOL = 1e-3  # largest |R^T R - I| entry of a pose or transform read from a file (a few printed decimals)
+
+
+def rotation_deviation(R: np.ndarray) -> float:
+    """How far a 3x3 matrix is from a rotation: the largest entry of |R^T R - I|, inf for a reflection."""
+    if np.linalg.det(R) <= 0:
+        return float("inf")
+    return float(np.abs(R.T @ R - np.eye(3)).max())
+
+
+def nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """T with its 3x3 block replaced by the nearest rotation (SVD) so that inverting by transpose is exact;
+    T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly)."""
+    out = np.array(T, dtype=np.float64)
+    if rotation_deviation(out[:3, :3]) > 1e-9:
+        U, _, Vt = np.linalg.svd(out[:3, :3])
+        out[:3, :3] = U @ Vt
+    return out
+
+
 def rotation_angle(T: np.ndarray) -> float:
     """Rotation angle of a transform in radians."""
     return float(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec()))

@@ -128,3 +128,27 @@ def test_pose_graph_over_a_frame_selection(kitti):
         (0, 2, "loop"),
     ]
     np.testing.assert_allclose(back.edges[2].T, from_xyz_rpy(0, 4, 0, 0, 0, 0), atol=1e-9)
+
+
+def test_poses_file_rotations_are_checked_and_made_exact(tmp_path):
+    from fact.formats.kitti_poses import read_kitti_poses
+    from fact.geometry import rotation_deviation
+
+    T = from_xyz_rpy(1.0, 2.0, 0.5, 0.02, -0.01, 0.7)
+    printed = " ".join(f"{v:.6f}" for v in T[:3].reshape(-1))  # 6 decimals: off a rotation by ~1e-6
+    path = tmp_path / "poses.txt"
+    path.write_text(printed + "\n")
+    P = read_kitti_poses(path)[0]
+    assert rotation_deviation(P[:3, :3]) < 1e-12 and np.abs(P - T).max() < 2e-6
+    exact = " ".join(repr(float(v)) for v in T[:3].reshape(-1))  # full precision reads back unchanged
+    path.write_text(exact + "\n")
+    assert np.array_equal(read_kitti_poses(path)[0], T)
+    skewed = T.copy()
+    skewed[0, 1] += 0.01
+    path.write_text(printed + "\n" + " ".join(repr(float(v)) for v in skewed[:3].reshape(-1)) + "\n")
+    with pytest.raises(FactError, match=r"poses.txt:2: .*not a rotation"):
+        read_kitti_poses(path)
+    mirrored = np.diag([1.0, 1.0, -1.0, 1.0])
+    path.write_text(" ".join(repr(float(v)) for v in mirrored[:3].reshape(-1)) + "\n")
+    with pytest.raises(FactError, match="not a rotation"):
+        read_kitti_poses(path)

@@ -7,8 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-
-ORTHONORMAL_TOL = 1e-3  # |R^T R - I| allowed for a rotation printed with a few decimals
+from fact.geometry import ROTATION_TOL, nearest_rigid, rotation_deviation
 
 
 def read_transform(path: str | Path) -> np.ndarray:
@@ -21,9 +20,8 @@ def read_transform(path: str | Path) -> np.ndarray:
         raise FactError(f"transform must hold 12 or 16 finite numbers, found {vals.size}", path)
     T = np.eye(4)
     T[: vals.size // 4] = vals.reshape(-1, 4)
-    R = T[:3, :3]
     if vals.size == 16 and not np.allclose(T[3], [0, 0, 0, 1]):
         raise FactError(f"the last row of a 4x4 transform must be 0 0 0 1, found {T[3].tolist()}", path)
-    if np.abs(R.T @ R - np.eye(3)).max() > ORTHONORMAL_TOL or np.linalg.det(R) < 0:
+    if rotation_deviation(T[:3, :3]) > ROTATION_TOL:
         raise FactError("the rotation part is not a rotation (not orthonormal or a reflection)", path)
-    return T
+    return nearest_rigid(T)
