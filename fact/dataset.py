@@ -46,6 +46,12 @@ STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
 SENSORS = ("hdl32", "hdl64")
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
 SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
+# Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.
+WORLD_PRESETS = {
+    "alley": ("urban", {"road_half_width_m": 3.0, "lane_offset_m": 0.8, "sidewalk_m": 1.2, "block_m": (25.0, 45.0),
+                        "building_height_m": (4.0, 14.0), "gap_prob": 0.15, "car_density": 0.4,
+                        "pole_spacing_m": 12.0, "tree_street_prob": 0.5}),  # narrow streets: most points within 6 m
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,7 @@ class BuildConfig:
         64  # Sinkhorn cap per side: ~1.8x faster pairs; its effect on the values: docs/MODEL_CARD.md
     )
     max_points: int | None = None  # points kept per cloud (fact.pair.align_pair); None: all
+    lidar_variation: bool = False  # per scene: range noise 1-3.5 cm, a per-beam range bias, more dropped returns
     workers: int = 2
 
     def feature_settings(self) -> dict:
@@ -86,16 +93,21 @@ def scene_recipe(cfg: BuildConfig, k: int):
     spacing = float(rng.uniform(*cfg.spacing_m))  # metres between consecutive scans
     every = max(1, int(round(spacing * rate / speed)))
     need = (cfg.scans_per_scene - 1) * every * speed / rate * 1.1
-    return Recipe.model_validate(
-        {
-            "name": f"{cfg.task}-{cfg.seed}-{k:03d}-{style}-{sensor}",
-            "seed": int(rng.integers(1 << 30)),
-            "sensor": sensor,
-            "world": {"style": style, "seed": int(rng.integers(1 << 30)), "length_m": need + 150.0},
-            "drive": {"speed_mps": speed, "n_scans": cfg.scans_per_scene, "scan_every": every, "start_m": 20.0},
-            "registration": {"loop_radius_m": 0},
-        }
-    )
+    world_style, params = WORLD_PRESETS.get(style, (style, {}))
+    recipe = {
+        "name": f"{cfg.task}-{cfg.seed}-{k:03d}-{style}-{sensor}",
+        "seed": int(rng.integers(1 << 30)),
+        "sensor": sensor,
+        "world": {"style": world_style, "seed": int(rng.integers(1 << 30)), "length_m": need + 150.0,
+                  "params": params},
+        "drive": {"speed_mps": speed, "n_scans": cfg.scans_per_scene, "scan_every": every, "start_m": 20.0},
+        "registration": {"loop_radius_m": 0},
+    }  # fmt: skip
+    if cfg.lidar_variation:  # drawn after the rest: the scene's other choices are those of a build without it
+        recipe["lidar"] = {"range_noise_m": float(rng.uniform(0.01, 0.035)),
+                           "beam_range_bias_m": float(rng.uniform(0.0, 0.02)),
+                           "random_drop": float(rng.uniform(0.03, 0.15))}  # fmt: skip
+    return Recipe.model_validate(recipe)
 
 
 # Worker state: the current scene's scans, handed to each (spawned) worker once per scene.
@@ -179,7 +191,7 @@ def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
 
 # Build options that decide what the k-th scene is: a resumed build must keep them (more scenes, gaps or
 # perturbed items per pair extend a build; the feature settings are checked by the shards' config hash).
-SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m")
+SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m", "lidar_variation")
 
 
 def check_resume(cfg: BuildConfig, out: str | Path) -> None:
@@ -267,6 +279,10 @@ def class_histogram(root: str | Path) -> dict:
     return {"total": counts.tolist(), **{k: v.tolist() for k, v in by_source.items()}}
 
 
-def styles_sensors(values: str, default: tuple[str, ...]) -> tuple[str, ...]:
-    """A comma list from the CLI, or the default."""
-    return tuple(v for v in values.split(",") if v) or default
+def styles_sensors(values: str, default: tuple[str, ...], allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
+    """A comma list from the CLI, or the default; names outside ``allowed`` are refused."""
+    chosen = tuple(v for v in values.split(",") if v) or default
+    unknown = [v for v in chosen if allowed is not None and v not in allowed]
+    if unknown:
+        raise FactError(f"unknown {', '.join(unknown)}; choose from {', '.join(allowed)}")
+    return chosen

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from fact.dataset import BuildConfig, build_dataset, scene_items
+from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
 from fact.shards import load_shard, read_meta, shard_files
 
@@ -79,9 +80,28 @@ def test_scene_spacing_follows_the_configured_range():
     assert BuildConfig().spacing_m == (1.5, 4.5)  # older builds' scenes unchanged
 
 
+def test_world_presets_and_lidar_variation_in_the_recipes():
+    from fact.dataset import WORLD_PRESETS, scene_recipe, styles_sensors
+    from fact.sim.lidar import LidarEffects
+
+    plain = BuildConfig(styles=("urban", "alley"))
+    varied = BuildConfig(styles=("urban", "alley"), lidar_variation=True)
+    for k in range(4):
+        a, b = scene_recipe(plain, k), scene_recipe(varied, k)
+        assert a.lidar == {} and a.effects() == LidarEffects()  # without variation: the default sensor
+        assert b.model_copy(update={"lidar": {}}) == a  # variation changes nothing else about the scene
+        fx = b.effects()
+        assert 0.01 <= fx.range_noise_m <= 0.035 and 0 <= fx.beam_range_bias_m <= 0.02 and fx.random_drop <= 0.15
+        if k % 2:  # alley: the urban simulator with narrow streets
+            assert a.world.style == "urban" and a.world.params == WORLD_PRESETS["alley"][1] and "alley" in a.name
+        else:
+            assert a.world.style == "urban" and a.world.params == {}
+    with pytest.raises(FactError, match="unknown forest; choose from"):
+        styles_sensors("urban,forest", ("urban",), ("urban", "alley"))
+
+
 def test_resuming_with_other_scene_options_is_refused(tmp_path):
     from fact.dataset import check_resume
-    from fact.errors import FactError
 
     cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1,), styles=("corridor",), sensors=("hdl32",),
                       n_samples=64, workers=1)  # fmt: skip
