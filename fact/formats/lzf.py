@@ -40,8 +40,8 @@ def lzf_decompress(data: bytes, size: int) -> bytes:
         if ref + length <= op:  # no overlap: one slice copy
             out[op : op + length] = out[ref : ref + length]
         else:  # overlapping: the pattern out[ref:op] repeats
-            for k in range(length):
-                out[op + k] = out[ref + k]
+            pattern = out[ref:op]
+            out[op : op + length] = (pattern * (length // len(pattern) + 1))[:length]
         op += length
     if op != size:
         raise ValueError(f"decoded {op} bytes, the header says {size}")
