@@ -1,4 +1,5 @@
-# Session 9, tried and NOT shipped (docs/MODEL_CARD.md, "Tried in session 9"): fine-tune the shipped `pcr` model
+# Session 9, tried and NOT shipped (docs/MODEL_CARD.md, "Tried in session 9"): fine-tune the shipped
+# `pcr` model (session 7) on its data plus a build with varied lidar
 # noise and narrow streets, for scans less like the simulator's own (the real HDL-32E pair,
 # docs/MODEL_CARD.md "Real scans").
 # Data: pcr_v5-v8 as in configs/train_pcr_v7.yaml, pcr_v9 as in configs/train_pcr_v9.yaml, and
