@@ -21,13 +21,10 @@ PAIR = Path(__file__).resolve().parents[1] / "scenes" / "real" / "hdl32_pair"
 TARGET, SOURCE, T_FILE = PAIR / "target.ply", PAIR / "source.ply", PAIR / "T_target_source.txt"
 
 
-def fact(*args, cwd=None) -> subprocess.CompletedProcess:
+def fact(*args) -> subprocess.CompletedProcess:
     """The CLI in its own process: a crash in native code fails the test instead of the whole run."""
     return subprocess.run(
-        [sys.executable, "-c", "from fact.cli import main; main()", *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
+        [sys.executable, "-c", "from fact.cli import main; main()", *map(str, args)], capture_output=True, text=True
     )
 
 
