@@ -89,9 +89,15 @@ def rotation_deviation(R: np.ndarray) -> float:
 
 def nearest_rigid(T: np.ndarray) -> np.ndarray:
     """T with its 3x3 block replaced by the nearest rotation (SVD) so that inverting by transpose is exact;
-    T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly)."""
+    T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly).
+
+    ValueError when the block is further than ROTATION_TOL from a rotation, or a reflection.
+    """
     out = np.array(T, dtype=np.float64)
-    if rotation_deviation(out[:3, :3]) > 1e-9:
+    dev = rotation_deviation(out[:3, :3])
+    if dev > ROTATION_TOL:
+        raise ValueError(f"the 3x3 block is not a rotation (|R^T R - I| up to {dev:.2g}, or a reflection)")
+    if dev > 1e-9:
         U, _, Vt = np.linalg.svd(out[:3, :3])
         out[:3, :3] = U @ Vt
     return out

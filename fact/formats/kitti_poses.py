@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import ROTATION_TOL, nearest_rigid, rotation_deviation
+from fact.geometry import nearest_rigid
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
@@ -30,10 +30,10 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
             raise FactError("pose values must be finite", path, n)
         T = np.eye(4)
         T[:3, :4] = vals.reshape(3, 4)
-        dev = rotation_deviation(T[:3, :3])
-        if dev > ROTATION_TOL:
-            raise FactError(f"the pose's 3x3 block is not a rotation (|R^T R - I| up to {dev:.2g})", path, n)
-        poses.append(nearest_rigid(T))  # printed decimals leave ~1e-7: made exact
+        try:
+            poses.append(nearest_rigid(T))  # printed decimals leave ~1e-7: made exact
+        except ValueError as e:
+            raise FactError(f"pose: {e}", path, n) from None
     if not poses:
         raise FactError("poses file holds no poses", path)
     return np.stack(poses)

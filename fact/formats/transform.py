@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import ROTATION_TOL, nearest_rigid, rotation_deviation
+from fact.geometry import nearest_rigid
 
 
 def read_transform(path: str | Path) -> np.ndarray:
@@ -22,6 +22,7 @@ def read_transform(path: str | Path) -> np.ndarray:
     T[: vals.size // 4] = vals.reshape(-1, 4)
     if vals.size == 16 and not np.allclose(T[3], [0, 0, 0, 1]):
         raise FactError(f"the last row of a 4x4 transform must be 0 0 0 1, found {T[3].tolist()}", path)
-    if rotation_deviation(T[:3, :3]) > ROTATION_TOL:
-        raise FactError("the rotation part is not a rotation (not orthonormal or a reflection)", path)
-    return nearest_rigid(T)
+    try:
+        return nearest_rigid(T)
+    except ValueError as e:
+        raise FactError(f"transform: {e}", path) from None
