@@ -51,8 +51,10 @@ lint: $(STAMP)
 # eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
 # A second set, scenes/eval/errors/*.yaml, has no registration: every edge carries an error of a uniformly drawn
 # class about a random axis (as a poses file with injected errors gives); `make eval` scores it into eval/errors.
-# A third, eval/real: errors of every class injected into the one real pair (scenes/real/hdl32_pair, `fact probe`).
+# A third, eval/real and eval/real_os128: errors of every class injected into real pairs (`fact probe`): the
+# HDL-32E pair (scenes/real/hdl32_pair) and the first two Ouster OS1-128 street scans (scenes/real/os128_street).
 REAL_PAIR := scenes/real/hdl32_pair
+REAL_OS := scenes/real/os128_street
 EVAL_RECIPES ?= $(wildcard scenes/eval/*.yaml) factviz/demo.yaml
 ERROR_RECIPES ?= $(wildcard scenes/eval/errors/*.yaml)
 simulated = $$(for r in $(1); do $(VENV)/bin/fact simulate $$r --cache $(CACHE) | tail -n 1; done)
@@ -61,6 +63,8 @@ eval: $(STAMP)
 	$(VENV)/bin/fact eval $(call simulated,$(ERROR_RECIPES)) --out eval/errors --features eval/errors/features $(EVAL_ARGS)
 	$(VENV)/bin/fact probe $(REAL_PAIR)/target.ply $(REAL_PAIR)/source.ply --transform $(REAL_PAIR)/T_target_source.txt \
 	  --sensor hdl32 --per-class 20 --out eval/real $(EVAL_ARGS)
+	$(VENV)/bin/fact probe $(REAL_OS)/scan_0.ply $(REAL_OS)/scan_1.ply --transform $(REAL_OS)/T_0_1.txt \
+	  --sensor os128 --per-class 20 --out eval/real_os128 $(EVAL_ARGS)
 
 # The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.

@@ -90,11 +90,22 @@ HDL64E = SensorModel(
     rate_hz=10.0,
     max_range_m=120.0,
 )
-SENSORS: dict[str, SensorModel] = {s.name: s for s in (HDL32E, HDL64E)}
+# Ouster OS1-128 (rev 6/7, 1024 x 10 Hz mode): 128 evenly spaced beams over ~45 deg; the span is that of the
+# unit in scenes/real/os128_street (its metadata's beam altitudes, -21.82 to +20.95 deg).
+OS1_128 = SensorModel(
+    name="os128",
+    beams=128,
+    elevation_min_rad=float(np.deg2rad(-21.82)),
+    elevation_max_rad=float(np.deg2rad(20.95)),
+    azimuth_steps=1024,
+    rate_hz=10.0,
+    max_range_m=120.0,
+)
+SENSORS: dict[str, SensorModel] = {s.name: s for s in (HDL32E, HDL64E, OS1_128)}
 
 
 def get_sensor(name: str) -> SensorModel:
-    """Sensor preset by name ('hdl32' or 'hdl64')."""
+    """Sensor preset by name ('hdl32', 'hdl64' or 'os128')."""
     try:
         return SENSORS[name.lower()]
     except KeyError:
