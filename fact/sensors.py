@@ -90,7 +90,7 @@ HDL64E = SensorModel(
     rate_hz=10.0,
     max_range_m=120.0,
 )
-# Ouster OS1-128 (rev 6/7, 1024 x 10 Hz mode): 128 evenly spaced beams over ~45 deg; the span is that of the
+# Ouster OS1-128 (1024 x 10 Hz mode): 128 evenly spaced beams over ~43-45 deg; the span is that of the
 # unit in scenes/real/os128_street (its metadata's beam altitudes, -21.82 to +20.95 deg).
 OS1_128 = SensorModel(
     name="os128",
