@@ -6,6 +6,7 @@ model is unsure (P(I0) + P(I1) about 0.45, the rest on I2-I4; docs/MODEL_CARD.md
 failure, kept here as a strict xfail.
 """
 
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,9 @@ STREET = Path(__file__).resolve().parents[1] / "scenes" / "real" / "os128_street
 PAIRS = ((0, 1), (1, 2), (0, 2))
 
 
+@cache
 def scan(i: int) -> np.ndarray:
+    """Scan i's points, read once (the tests only read them)."""
     return read_scan(STREET / f"scan_{i}.ply").points
 
 
@@ -36,7 +39,8 @@ def test_the_preset_has_the_units_beam_span():
     sensor = get_sensor("os128")
     assert sensor.beams == 128 and sensor.rate_hz == 10.0
     assert np.isclose(np.rad2deg(sensor.vertical_resolution_rad), (21.82 + 20.95) / 127)
-    elevation = np.rad2deg(np.arcsin(scan(0)[:, 2] / np.linalg.norm(scan(0), axis=1)))
+    p = scan(0)
+    elevation = np.rad2deg(np.arcsin(p[:, 2] / np.linalg.norm(p, axis=1)))
     assert -23.0 < np.quantile(elevation, 0.001) and np.quantile(elevation, 0.999) < 22.0
 
 
