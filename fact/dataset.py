@@ -51,6 +51,7 @@ WORLD_PRESETS = {
     "alley": ("urban", {"road_half_width_m": 3.0, "lane_offset_m": 0.8, "sidewalk_m": 1.2, "block_m": (25.0, 45.0),
                         "building_height_m": (4.0, 14.0), "gap_prob": 0.15, "car_density": 0.4,
                         "pole_spacing_m": 12.0, "tree_street_prob": 0.5}),  # narrow streets: most points within 6 m
+    "facade": ("urban", {"facade_relief": 0.8}),  # city blocks whose facades have piers, spandrels and windows
 }  # fmt: skip
 
 

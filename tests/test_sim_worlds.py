@@ -105,3 +105,27 @@ def test_triangle_budget_of_a_long_route():
 def test_bad_world_arguments_raise_fact_error(style, params, match):
     with pytest.raises(FactError, match=match):
         build_world(style, seed=0, length_m=100, **params)
+
+
+@pytest.mark.parametrize("relief", [False, True])
+def test_facade_relief_gives_the_street_facade_depth_and_dark_panes(relief):
+    from fact.sim import props
+
+    mb = props.MeshBuilder()
+    # Facade in the plane y=0, facing -y, 20 m wide and 12 m high; rays straight at it from y=-10.
+    props.building(mb, np.random.default_rng(3), (0.0, 0.0, 0.0), 0.0, 20.0, 10.0, 12.0, l_shape_p=0.0, relief=relief)
+    mesh, refl = mb.build()
+    x, z = np.meshgrid(np.linspace(-9.5, 9.5, 80), np.linspace(0.5, 11.5, 40))
+    origins = np.stack([x.ravel(), np.full(x.size, -10.0), z.ravel()], 1)
+    scene = RayScene(mesh, refl)
+    hits = np.array([scene.cast(o, np.array([[0.0, 1.0, 0.0]], np.float32))[:2] for o in origins])[:, :, 0]
+    depth, face = 10.0 - hits[:, 0], hits[:, 1].astype(int)
+    assert np.isfinite(depth).all()
+    if not relief:
+        np.testing.assert_allclose(depth, 0.0, atol=1e-4)  # a flat box
+        return
+    proud = depth > 0.05
+    assert 0.1 < proud.mean() < 0.9  # piers and spandrels in front, openings behind
+    assert 0.08 - 1e-4 <= depth[proud].max() <= 0.35 + 1e-4
+    assert np.all(depth[~proud] <= 0.02 + 1e-4)  # the openings: panes 0-2 cm in front of the wall
+    assert (refl[face[~proud]] < 0.1).mean() > 0.8  # ... and they are dark glass

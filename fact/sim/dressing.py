@@ -34,6 +34,7 @@ class UrbanParams:
     tree_street_prob: float = 0.3
     car_density: float = 0.5
     pole_spacing_m: float = 30.0
+    facade_relief: float = 0.0  # share of buildings whose street facade has piers, spandrels and windows
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,8 @@ def dress_urban(site: Site, k: int, p: UrbanParams) -> None:
             xy = p0 + (s + f / 2) * u + side * off * n
             yaw = h if side > 0 else h + np.pi
             if site.footprint_clear(xy + side * depth * 0.8 * n, yaw, f, depth * 1.6, p.sidewalk_m - 0.5):
-                props.building(site.mb, rng, (*xy, site.z_min(xy)), yaw, f, depth, height, ledges=True)
+                relief = p.facade_relief > 0 and rng.random() < p.facade_relief  # no draw when off: same worlds
+                props.building(site.mb, rng, (*xy, site.z_min(xy)), yaw, f, depth, height, ledges=True, relief=relief)
             s += f + (rng.uniform(2, 8) if rng.random() < p.gap_prob else 0.0)
         if rng.random() < p.car_density:
             site.along(k, side, hw - 1.2, (5.5, 9.0), 0.5, _maybe_car, across=True, density=p.car_density)

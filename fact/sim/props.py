@@ -100,8 +100,10 @@ def building(
     l_shape_p: float = 0.3,
     gable: bool = False,
     ledges: bool = False,
+    relief: bool = False,
 ) -> None:
-    """A building whose street facade faces -y of its yaw frame: rectangle or L footprint, flat or gable roof."""
+    """A building whose street facade faces -y of its yaw frame: rectangle or L footprint, flat or gable roof;
+    ``relief`` gives the street facade piers, spandrels and dark window panes (see ``facade_relief``)."""
     refl = float(rng.uniform(0.25, 0.6))
     R = rot_z(yaw)
     base = np.asarray(pos, dtype=np.float64)
@@ -126,6 +128,36 @@ def building(
                 off = rng.uniform(-(frontage - w) / 2, (frontage - w) / 2)
                 d = rng.uniform(0.3, 1.3)
                 box(mb, base + R @ (off, -d / 2, z), (w, d, rng.uniform(0.15, 1.0)), yaw, refl * 0.8)
+    if relief:
+        facade_relief(mb, rng, base, yaw, frontage, height, refl)
+
+
+def facade_relief(mb: MeshBuilder, rng: np.random.Generator, base, yaw: float, frontage: float, height: float, refl):
+    """Relief of a street facade (the plane y=0 of the yaw frame, facing -y): piers between window bays and
+    spandrels between floors standing 8-35 cm proud of the wall, and a dark pane in every opening, so that a
+    half-metre patch of facade is not one plane (real facades are 2-6 cm thick at that scale, flat boxes ~1 cm)."""
+    R = rot_z(yaw)
+    base = np.asarray(base, dtype=np.float64)
+    floor_h, bay_w = rng.uniform(2.8, 3.6), rng.uniform(1.8, 3.5)
+    depth, pier_w = rng.uniform(0.08, 0.35), rng.uniform(0.3, 0.8)
+    spandrel_h, spandrel_d = rng.uniform(0.6, 1.2), depth * rng.uniform(0.5, 1.0)
+    n_bays = max(1, int(frontage // bay_w))
+    bay_w = frontage / n_bays
+    for i in range(n_bays + 1):  # piers at the bay bounds, the full height
+        x = -frontage / 2 + i * bay_w
+        x = min(max(x, -frontage / 2 + pier_w / 2), frontage / 2 - pier_w / 2)
+        box(mb, base + R @ (x, -depth / 2, 0.0), (pier_w, depth, height), yaw, refl)
+    floors = np.arange(floor_h, height - 0.5, floor_h)
+    for z in floors:  # spandrel under each upper floor's windows
+        box(mb, base + R @ (0.0, -spandrel_d / 2, z - spandrel_h / 2), (frontage, spandrel_d, spandrel_h), yaw, refl)
+    pane_w = bay_w - pier_w
+    for z0 in np.concatenate([[0.3], floors + spandrel_h / 2]):  # glass: a weak, often missing return
+        top = min(z0 + floor_h - spandrel_h - 0.1, height - 0.3)
+        if top - z0 < 0.5 or pane_w < 0.3:
+            continue
+        for i in range(n_bays):
+            x = -frontage / 2 + (i + 0.5) * bay_w
+            box(mb, base + R @ (x, -0.01, z0), (pane_w, 0.02, top - z0), yaw, float(rng.uniform(0.02, 0.08)))
 
 
 def car(mb: MeshBuilder, rng: np.random.Generator, pos, yaw: float) -> None:
