@@ -52,6 +52,7 @@ WORLD_PRESETS = {
                         "building_height_m": (4.0, 14.0), "gap_prob": 0.15, "car_density": 0.4,
                         "pole_spacing_m": 12.0, "tree_street_prob": 0.5}),  # narrow streets: most points within 6 m
     "facade": ("urban", {"facade_relief": 0.8}),  # city blocks whose facades have piers, spandrels and windows
+    "houses": ("suburban", {"facade_relief": 0.8}),  # the same for suburban houses
 }  # fmt: skip
 
 

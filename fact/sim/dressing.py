@@ -52,6 +52,7 @@ class SuburbanParams:
     fence_prob: float = 0.6
     tree_spacing_m: float = 12.0
     car_density: float = 0.15
+    facade_relief: float = 0.0  # share of houses whose street facade has piers, spandrels and windows
 
 
 @dataclass(frozen=True)
@@ -204,7 +205,10 @@ def dress_suburban(site: Site, k: int, p: SuburbanParams) -> None:
                 f, depth, height = min(lot - 3, rng.uniform(8, 14)), rng.uniform(8, 12), rng.uniform(*p.house_height_m)
                 xy = p0 + (s + lot / 2) * u + side * (hw + rng.uniform(*p.setback_m)) * n
                 if site.footprint_clear(xy + side * depth * 0.8 * n, yaw, f + 1, depth * 1.6 + 1, 3.0):
-                    props.building(site.mb, rng, (*xy, site.z_min(xy)), yaw, f, depth, height, gable=True)
+                    relief = p.facade_relief > 0 and rng.random() < p.facade_relief  # no draw when off
+                    props.building(
+                        site.mb, rng, (*xy, site.z_min(xy)), yaw, f, depth, height, gable=True, relief=relief
+                    )
                 if rng.random() < 0.3:  # in the driveway
                     _car(site, a + (lot * 0.2) * u + side * (hw + 3.5) * n, h + np.pi / 2)
             if rng.random() < p.fence_prob:
