@@ -43,7 +43,8 @@ from fact.geometry import (
 from fact.shards import Sample, ShardMeta, ShardWriter, config_hash, read_meta
 
 STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
-SENSORS = ("hdl32", "hdl64")
+SENSORS = ("hdl32", "hdl64")  # the default; the dataset builder also takes "os128" (Ouster OS1-128)
+BUILD_SENSORS = (*SENSORS, "os128")
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
 SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
 # Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.

@@ -81,7 +81,7 @@ def test_scene_spacing_follows_the_configured_range():
 
 
 def test_world_presets_and_lidar_variation_in_the_recipes():
-    from fact.dataset import WORLD_PRESETS, scene_recipe, styles_sensors
+    from fact.dataset import BUILD_SENSORS, SENSORS, WORLD_PRESETS, scene_recipe, styles_sensors
     from fact.sim.lidar import LidarEffects
 
     plain = BuildConfig(styles=("urban", "alley"))
@@ -98,6 +98,9 @@ def test_world_presets_and_lidar_variation_in_the_recipes():
             assert a.world.style == "urban" and a.world.params == {}
     with pytest.raises(FactError, match="unknown forest; choose from"):
         styles_sensors("urban,forest", ("urban",), ("urban", "alley"))
+    # The simulated Ouster OS1-128 is a builder sensor, not a default one.
+    assert "os128" not in SENSORS and styles_sensors("hdl64,os128", SENSORS, BUILD_SENSORS) == ("hdl64", "os128")
+    assert scene_recipe(BuildConfig(sensors=("os128",), styles=("facade",)), 0).sensor == "os128"
 
 
 def test_resuming_with_other_scene_options_is_refused(tmp_path):

@@ -172,3 +172,28 @@ def test_range_noise_and_beam_bias_overrides():
         np.testing.assert_allclose(biased[beam == b], lidar.beam_bias[b], atol=1e-4)
     again, _, lidar2 = residuals(replace(IDEAL, beam_range_bias_m=0.02), seed=2)
     np.testing.assert_array_equal(lidar.beam_bias, lidar2.beam_bias)  # fixed per sensor, not per scan
+
+
+def test_an_ouster_os1_128_scan_has_its_128_beams():
+    from fact.sensors import OS1_128
+    from fact.sim.recipe import Recipe, get_lidar, get_world
+
+    rec = Recipe.model_validate(
+        {
+            "name": "os",
+            "sensor": "os128",
+            "world": {"style": "urban", "seed": 2, "length_m": 120},
+            "drive": {"n_scans": 2},
+        }
+    )
+    world = get_world(rec)
+    x, y = world.path[5]
+    T = np.eye(4)
+    T[:3, 3] = (x, y, 1.8 + world.terrain.height(np.array([[x, y]]))[0])
+    pts = get_lidar(rec, world).scan(T, np.random.default_rng(0)).points.astype(np.float64)
+    el = np.degrees(np.arcsin(pts[:, 2] / np.linalg.norm(pts, axis=1)))
+    # 128 beams 0.337 deg apart from -21.82 to +20.95 deg; range noise is along the ray, so each ring keeps
+    # its elevation up to the per-beam calibration jitter (0.02 deg).
+    assert -21.9 < el.min() < -21.7 and el.max() < 21.0
+    rings = np.unique(np.round((el - np.degrees(OS1_128.elevation_min_rad)) / 0.3368))
+    assert 100 < len(rings) <= 128  # most beams see something (the upper ones hit facades)

@@ -94,7 +94,7 @@ class Recipe(_Strict):
 
     name: str
     seed: int = 0
-    sensor: Literal["hdl32", "hdl64"] = "hdl32"
+    sensor: Literal["hdl32", "hdl64", "os128"] = "hdl32"
     world: WorldSpec
     drive: DriveSpec
     registration: RegistrationSpec = Field(default_factory=RegistrationSpec)
