@@ -40,11 +40,12 @@ from fact.geometry import (
     relative,
     synthetic_perturbation,
 )
+from fact.sensors import SENSORS as SENSOR_PRESETS
 from fact.shards import Sample, ShardMeta, ShardWriter, config_hash, read_meta
 
 STYLES = ("urban", "suburban", "highway", "carpark", "corridor", "mixed")
-SENSORS = ("hdl32", "hdl64")  # the default; the dataset builder also takes "os128" (Ouster OS1-128)
-BUILD_SENSORS = (*SENSORS, "os128")
+SENSORS = ("hdl32", "hdl64")  # the default
+BUILD_SENSORS = tuple(SENSOR_PRESETS)  # any preset (also os128, the Ouster OS1-128)
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
 SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
 # Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.

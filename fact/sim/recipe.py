@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from fact.errors import FactError
 from fact.formats.kitti_poses import read_kitti_poses
 from fact.formats.tum import read_tum
-from fact.sensors import get_sensor
+from fact.sensors import SENSORS, get_sensor
 from fact.sim.drive import drive_poses, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
 from fact.sim.worlds import World, build_world, style_params
@@ -94,7 +94,7 @@ class Recipe(_Strict):
 
     name: str
     seed: int = 0
-    sensor: Literal["hdl32", "hdl64", "os128"] = "hdl32"
+    sensor: Literal[tuple(SENSORS)] = "hdl32"  # any sensor preset
     world: WorldSpec
     drive: DriveSpec
     registration: RegistrationSpec = Field(default_factory=RegistrationSpec)
