@@ -49,6 +49,12 @@ def fact_loss(
     return _mean(per, target, class_weights)
 
 
+def distillation_loss(logits: torch.Tensor, teacher_probs: torch.Tensor) -> torch.Tensor:
+    """KL(teacher || student) per sample, batch mean: keeps a fine-tuned network near its teacher's calls."""
+    logp = F.log_softmax(logits, dim=-1)
+    return F.kl_div(logp, teacher_probs.to(logp), reduction="none").sum(dim=-1).mean()
+
+
 def regression_loss(pred_eps: torch.Tensor, eps: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Mean squared error between the regression head's epsilon (after softplus) and the true epsilon."""
     per = (pred_eps - eps.to(pred_eps)) ** 2

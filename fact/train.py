@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
-from fact.losses import get_loss
+from fact.losses import distillation_loss, get_loss
 from fact.model import ModelConfig, PointTransformerNet, build_model, denormals_flushed, model_config
 from fact.modelio import load_model, save_model, with_prior
 from fact.seed import rng_state, seed_everything, seed_worker, set_rng_state
@@ -69,6 +69,10 @@ class TrainConfig(BaseModel):
     progress: bool = True
     init_from: Path | None = None  # start from these weights (a model file or shipped name; same network config)
     drop_sources: dict[str, list[str]] | None = None  # per data folder, item sources left out (FeatureDataset)
+    # Learning without forgetting: the loss becomes (1 - w) * task loss + w * KL(teacher || network), the
+    # teacher (a model file or shipped name, same network config) scoring the same augmented batch.
+    distill_from: Path | None = None
+    distill_weight: float = 0.5
 
 
 def load_config(path: str | Path | None = None, **overrides: Any) -> TrainConfig:
@@ -202,13 +206,20 @@ def train_one_epoch(
     optimizer: torch.optim.Optimizer,
     device: torch.device,
     progress: bool = True,
+    teacher: PointTransformerNet | None = None,
 ) -> dict[str, float]:
-    """One pass over the loader; mean loss and running accuracy (train mode, augmented)."""
+    """One pass over the loader; mean loss and running accuracy (train mode, augmented).
+
+    With a teacher its class probabilities of each batch go to the loss as batch["teacher_probs"].
+    """
     model.train()
     total, correct, loss_sum = 0, 0, 0.0
     bar = tqdm(loader, desc="train", leave=False, disable=not progress)
     for batch in bar:
         batch = _to(batch, device)
+        if teacher is not None:
+            with torch.no_grad():
+                batch["teacher_probs"] = torch.softmax(teacher(batch["coords"], batch["features"]), -1)
         out = model(batch["coords"], batch["features"])
         loss = loss_fn(out, batch)
         optimizer.zero_grad(set_to_none=True)
@@ -294,6 +305,14 @@ def build_network(config: TrainConfig, meta: ShardMeta) -> ModelConfig:
         raise FactError(f"invalid model_overrides: {exc}") from None
 
 
+def _same_network(path: Path, mcfg: ModelConfig, meta: ShardMeta) -> PointTransformerNet:
+    """The network of a model file or shipped name, checked to match this run's configuration."""
+    loaded = load_model(path, feature_names=list(meta.feature_names), task=meta.task)
+    if loaded.config.to_dict() != mcfg.to_dict():
+        raise FactError("has another network configuration than this run", path)
+    return loaded.model
+
+
 def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
     """Train (or resume) as configured; returns the best epoch, its validation metrics and the output paths."""
     with denormals_flushed():
@@ -322,16 +341,21 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
 
     model = build_model(mcfg).to(device)
     if config.init_from is not None:
-        init = load_model(config.init_from, feature_names=list(meta.feature_names), task=meta.task)
-        if init.config.to_dict() != mcfg.to_dict():
-            raise FactError("init_from has another network configuration than this run", config.init_from)
-        model.load_state_dict(init.model.state_dict())
+        model.load_state_dict(_same_network(config.init_from, mcfg, meta).state_dict())
+    teacher = None
+    if config.distill_from is not None:
+        if mcfg.head != "classification":
+            raise FactError("distillation needs the classification head")
+        teacher = _same_network(config.distill_from, mcfg, meta).to(device).eval()
     if config.normalize_inputs and config.init_from is None:  # a start from weights keeps their input stats
         model.set_input_stats(*(torch.from_numpy(a) for a in input_stats(train_ds, mcfg.coords_in_input)))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     weights = class_weights(train_ds.labels, mcfg.n_classes).to(device) if config.balance == "weights" else None
     loss_fn = get_loss(mcfg.head, weights)
+    if teacher is not None:
+        task_loss, w = loss_fn, config.distill_weight
+        loss_fn = lambda out, batch: (1 - w) * task_loss(out, batch) + w * distillation_loss(out, batch["teacher_probs"])  # noqa: E731
     prior = class_prior(train_ds.labels, mcfg.n_classes, config.balance) if mcfg.head == "classification" else None
 
     start, best, best_epoch = 0, -math.inf, 0
@@ -355,7 +379,8 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
         seed_everything(config.seed * 100_003 + epoch)
         t0 = time.perf_counter()
         lr = optimizer.param_groups[0]["lr"]
-        tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress)
+        tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress,
+                             teacher)  # fmt: skip
         scheduler.step()
         val = evaluate(model, val_loader, device, prior)
         improved = val["score"] > best

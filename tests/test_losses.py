@@ -1,10 +1,12 @@
 import math
 
+import numpy as np
 import pytest
 import torch
 
 from fact.losses import (
     cross_entropy_loss,
+    distillation_loss,
     fact_loss,
     get_loss,
     regression_loss,
@@ -87,3 +89,12 @@ def test_get_loss_on_batches_and_gradient():
     assert get_loss("regression")(pred, batch).item() == pytest.approx(((0.01**2) + 0.1**2 + 0.5**2) / 4)
     with pytest.raises(ValueError):
         get_loss("ranking")
+
+
+def test_distillation_is_kl_by_hand_and_zero_at_the_teacher():
+    teacher = torch.tensor([[0.5, 0.5, 0.0, 0.0, 0.0]])
+    logits = torch.log(torch.tensor([[0.25, 0.25, 0.25, 0.125, 0.125]]))
+    # KL = 0.5 log(0.5 / 0.25) * 2 = log 2; the teacher's zero classes add nothing
+    assert distillation_loss(logits, teacher).item() == pytest.approx(np.log(2), rel=1e-6)
+    z = torch.randn(3, 5)
+    assert distillation_loss(z, torch.softmax(z, -1)).item() == pytest.approx(0.0, abs=1e-6)

@@ -1,14 +1,15 @@
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 import torch
 import yaml
-from test_shards import TOY_FEATURES, write_toy_shards
+from test_shards import TOY_FEATURES, toy_meta, toy_samples, write_toy_shards
 
 from fact.errors import FactError
 from fact.modelio import load_model
-from fact.shards import FeatureDataset
+from fact.shards import FeatureDataset, ShardWriter
 from fact.train import (
     class_prior,
     class_weights,
@@ -181,3 +182,30 @@ def test_init_from_starts_at_the_given_weights(toy, tmp_path):
     with pytest.raises(FactError, match="another network configuration"):
         train(toy_config(toy, tmp_path / "c", epochs=1, model_overrides={**TINY, "transformer_dim": 8},
                          init_from=tmp_path / "a" / "model.pt"))  # fmt: skip
+
+
+def test_distillation_keeps_the_network_near_its_teacher(toy, tmp_path):
+    train(toy_config(toy, tmp_path / "teacher", epochs=3))
+    teacher = tmp_path / "teacher" / "model.pt"
+    ds = FeatureDataset(toy, scenes=SCENES["val_scenes"])
+
+    def gap(run):  # mean |p_student - p_teacher| on the validation items
+        probs = []
+        for path in (teacher, run / "model.pt"):
+            net = load_model(path, feature_names=list(TOY_FEATURES), task="pcr").model.eval()
+            with torch.no_grad():
+                probs.append(torch.cat([torch.softmax(net(b["coords"], b["features"]), -1) for b in eval_loader(ds, 16)]))
+        return float((probs[0] - probs[1]).abs().mean())
+
+    # labels flipped 0 <-> 4: the task loss drags the network away, a full-weight distillation holds it
+    flipped = tmp_path / "flipped"
+    with ShardWriter(flipped, toy_meta(128)) as w:
+        for s in toy_samples(64, 128, classes=(0, 4)):
+            w.append(dataclasses.replace(s, label=4 - s.label))
+    kw = dict(epochs=2, lr=3e-3, init_from=teacher)
+    train(toy_config(flipped, tmp_path / "plain", **kw))
+    train(toy_config(flipped, tmp_path / "held", distill_from=teacher, distill_weight=1.0, **kw))
+    assert gap(tmp_path / "held") < 0.5 * gap(tmp_path / "plain")
+    with pytest.raises(FactError, match="another network configuration"):
+        train(toy_config(toy, tmp_path / "bad", epochs=1, model_overrides={**TINY, "transformer_dim": 8},
+                         distill_from=teacher))  # fmt: skip
