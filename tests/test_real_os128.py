@@ -2,8 +2,8 @@
 
 Known answers: the shipped transforms (our re-registration) agree with the Ouster SDK's own trajectory to
 within class I0 (< 3 cm), and a metre of injected error is called I4. At the transform itself the shipped
-model is unsure (P(I0) + P(I1) about 0.45, the rest on I2-I4; docs/MODEL_CARD.md, "Real scans"): a known
-failure, kept here as a strict xfail.
+model calls the pair well aligned (P(I0) + P(I1) 0.77; the session-7 weights put only 0.46 there and the
+rest on I2-I4, docs/MODEL_CARD.md, "Real scans").
 """
 
 from functools import cache
@@ -65,7 +65,6 @@ def test_a_metre_of_error_is_i4(predictor):
     assert int(np.argmax(probs)) == 4
 
 
-@pytest.mark.xfail(strict=True, reason="real scans are called a class or two high (docs/MODEL_CARD.md, Real scans)")
 def test_the_registered_pair_is_called_well_aligned(predictor):
     probs, _ = predictor.score_pair(scan(0), scan(1), read_transform(STREET / "T_0_1.txt"), get_sensor("os128"))
     assert probs[:2].sum() > 0.5
