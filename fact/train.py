@@ -355,7 +355,10 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
     loss_fn = get_loss(mcfg.head, weights)
     if teacher is not None:
         task_loss, w = loss_fn, config.distill_weight
-        loss_fn = lambda out, batch: (1 - w) * task_loss(out, batch) + w * distillation_loss(out, batch["teacher_probs"])  # noqa: E731
+
+        def loss_fn(out: torch.Tensor, batch: dict) -> torch.Tensor:
+            return (1 - w) * task_loss(out, batch) + w * distillation_loss(out, batch["teacher_probs"])
+
     prior = class_prior(train_ds.labels, mcfg.n_classes, config.balance) if mcfg.head == "classification" else None
 
     start, best, best_epoch = 0, -math.inf, 0

@@ -194,7 +194,9 @@ def test_distillation_keeps_the_network_near_its_teacher(toy, tmp_path):
         for path in (teacher, run / "model.pt"):
             net = load_model(path, feature_names=list(TOY_FEATURES), task="pcr").model.eval()
             with torch.no_grad():
-                probs.append(torch.cat([torch.softmax(net(b["coords"], b["features"]), -1) for b in eval_loader(ds, 16)]))
+                probs.append(
+                    torch.cat([torch.softmax(net(b["coords"], b["features"]), -1) for b in eval_loader(ds, 16)])
+                )
         return float((probs[0] - probs[1]).abs().mean())
 
     # labels flipped 0 <-> 4: the task loss drags the network away, a full-weight distillation holds it
