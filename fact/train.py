@@ -206,20 +206,13 @@ def train_one_epoch(
     optimizer: torch.optim.Optimizer,
     device: torch.device,
     progress: bool = True,
-    teacher: PointTransformerNet | None = None,
 ) -> dict[str, float]:
-    """One pass over the loader; mean loss and running accuracy (train mode, augmented).
-
-    With a teacher its class probabilities of each batch go to the loss as batch["teacher_probs"].
-    """
+    """One pass over the loader; mean loss and running accuracy (train mode, augmented)."""
     model.train()
     total, correct, loss_sum = 0, 0, 0.0
     bar = tqdm(loader, desc="train", leave=False, disable=not progress)
     for batch in bar:
         batch = _to(batch, device)
-        if teacher is not None:
-            with torch.no_grad():
-                batch["teacher_probs"] = torch.softmax(teacher(batch["coords"], batch["features"]), -1)
         out = model(batch["coords"], batch["features"])
         loss = loss_fn(out, batch)
         optimizer.zero_grad(set_to_none=True)
@@ -342,22 +335,22 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
     model = build_model(mcfg).to(device)
     if config.init_from is not None:
         model.load_state_dict(_same_network(config.init_from, mcfg, meta).state_dict())
-    teacher = None
-    if config.distill_from is not None:
-        if mcfg.head != "classification":
-            raise FactError("distillation needs the classification head")
-        teacher = _same_network(config.distill_from, mcfg, meta).to(device).eval()
     if config.normalize_inputs and config.init_from is None:  # a start from weights keeps their input stats
         model.set_input_stats(*(torch.from_numpy(a) for a in input_stats(train_ds, mcfg.coords_in_input)))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     weights = class_weights(train_ds.labels, mcfg.n_classes).to(device) if config.balance == "weights" else None
     loss_fn = get_loss(mcfg.head, weights)
-    if teacher is not None:
+    if config.distill_from is not None:
+        if mcfg.head != "classification":
+            raise FactError("distillation needs the classification head")
+        teacher = _same_network(config.distill_from, mcfg, meta).to(device).eval()
         task_loss, w = loss_fn, config.distill_weight
 
-        def loss_fn(out: torch.Tensor, batch: dict) -> torch.Tensor:
-            return (1 - w) * task_loss(out, batch) + w * distillation_loss(out, batch["teacher_probs"])
+        def loss_fn(out: torch.Tensor, batch: dict) -> torch.Tensor:  # the teacher scores the same augmented batch
+            with torch.no_grad():
+                teacher_probs = torch.softmax(teacher(batch["coords"], batch["features"]), -1)
+            return (1 - w) * task_loss(out, batch) + w * distillation_loss(out, teacher_probs)
 
     prior = class_prior(train_ds.labels, mcfg.n_classes, config.balance) if mcfg.head == "classification" else None
 
@@ -382,8 +375,7 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
         seed_everything(config.seed * 100_003 + epoch)
         t0 = time.perf_counter()
         lr = optimizer.param_groups[0]["lr"]
-        tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress,
-                             teacher)  # fmt: skip
+        tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress)
         scheduler.step()
         val = evaluate(model, val_loader, device, prior)
         improved = val["score"] > best

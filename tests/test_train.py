@@ -189,15 +189,15 @@ def test_distillation_keeps_the_network_near_its_teacher(toy, tmp_path):
     teacher = tmp_path / "teacher" / "model.pt"
     ds = FeatureDataset(toy, scenes=SCENES["val_scenes"])
 
-    def gap(run):  # mean |p_student - p_teacher| on the validation items
-        probs = []
-        for path in (teacher, run / "model.pt"):
-            net = load_model(path, feature_names=list(TOY_FEATURES), task="pcr").model.eval()
-            with torch.no_grad():
-                probs.append(
-                    torch.cat([torch.softmax(net(b["coords"], b["features"]), -1) for b in eval_loader(ds, 16)])
-                )
-        return float((probs[0] - probs[1]).abs().mean())
+    def probs(path):  # class probabilities on the validation items
+        net = load_model(path, feature_names=list(TOY_FEATURES), task="pcr").model.eval()
+        with torch.no_grad():
+            return torch.cat([torch.softmax(net(b["coords"], b["features"]), -1) for b in eval_loader(ds, 16)])
+
+    p_teacher = probs(teacher)
+
+    def gap(run):  # mean |p_student - p_teacher|
+        return float((probs(run / "model.pt") - p_teacher).abs().mean())
 
     # labels flipped 0 <-> 4: the task loss drags the network away, a full-weight distillation holds it
     flipped = tmp_path / "flipped"
