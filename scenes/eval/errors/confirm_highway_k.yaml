@@ -1,0 +1,16 @@
+# Second draw of highway_k.yaml's recipe with a fresh seed (session 14): scored by `make eval` with the first eight,
+# never used to choose a model.
+name: confirm-errors-highway-k
+seed: 238
+sensor: hdl64
+world:
+  style: highway
+  seed: 238
+  length_m: 400
+drive:
+  speed_mps: 20
+  n_scans: 60
+  scan_every: 1
+registration:
+  method: perturbed
+  loop_radius_m: 0

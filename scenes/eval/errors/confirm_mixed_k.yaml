@@ -1,0 +1,16 @@
+# Second draw of mixed_k.yaml's recipe with a fresh seed (session 14): scored by `make eval` with the first eight,
+# never used to choose a model.
+name: confirm-errors-mixed-k
+seed: 237
+sensor: hdl64
+world:
+  style: mixed
+  seed: 237
+  length_m: 300
+drive:
+  speed_mps: 10
+  n_scans: 60
+  scan_every: 1
+registration:
+  method: perturbed
+  loop_radius_m: 0
