@@ -2,7 +2,8 @@
 
 The file is a dict of plain values only (tensors, dicts, lists, str, numbers, bools, None), so it loads with
 ``torch.load(weights_only=True)``: {format, state_dict, model_config, task, head, n_classes, class_bounds_m,
-feature_names, trained_on, metrics}. Shipped weights live in ``fact/models/{pcr,synthetic}.pt``.
+feature_names, trained_on, metrics, optional class_prior and trees (fact.trees, the statistics trees beside the
+network)}. Shipped weights live in ``fact/models/{pcr,synthetic}.pt``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import torch
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, SYNTHETIC_LEVELS
 from fact.model import ModelConfig, PointTransformerNet, build_model
+from fact.trees import TreeEnsemble
 
 FORMAT = "fact-model/1"
 MODELS_DIR = Path(__file__).parent / "models"
@@ -40,6 +42,7 @@ class LoadedModel:
     class_bounds_m: tuple[float, ...]
     meta: dict = field(default_factory=dict)
     model_id: str = ""  # first 12 hex digits of the weights file's sha256 ("" when not loaded from a file)
+    trees: TreeEnsemble | None = None  # statistics trees pooled with the network's output (fact.predict)
 
     @property
     def n_classes(self) -> int:
@@ -125,7 +128,25 @@ def validate_meta(d: dict, *, feature_names: list[str] | None = None, source: st
         p = np.asarray(prior, np.float64)
         if config.head != "classification" or p.shape != (config.n_classes,) or not (np.isfinite(p) & (p > 0)).all():
             raise fail(f"class_prior {list(prior)} is not one positive value per class of a classification head")
+    read_trees(d, config, source)
     return config
+
+
+def read_trees(d: dict, config: ModelConfig, source: str | Path | None = None) -> TreeEnsemble | None:
+    """The statistics trees of a weights dict (None when it has none), checked against its network."""
+    if d.get("trees") is None:
+        return None
+    if config.head != "classification":
+        raise FactError("invalid model weights: statistics trees need a classification head", source)
+    try:
+        trees = TreeEnsemble.from_dict(d["trees"])
+    except FactError as exc:
+        raise FactError(f"invalid model weights: {exc.args[0]}", source) from None
+    if trees.n_classes != config.n_classes:
+        raise FactError(
+            f"invalid model weights: trees for {trees.n_classes} classes, network {config.n_classes}", source
+        )
+    return trees
 
 
 def _same_floats(a: Any, b: tuple[float, ...]) -> bool:
@@ -151,6 +172,24 @@ def save_model(path: str | Path, model: PointTransformerNet, config: ModelConfig
     torch.save(d, tmp)
     os.replace(tmp, path)
     return path
+
+
+def write_with(src: str | Path, out: str | Path, **entries: Any) -> Path:
+    """Copy weights file ``src`` (path or shipped name) to ``out`` with metadata entries added or replaced.
+
+    The network and its metadata are kept byte for byte; the result is validated before it is written
+    (atomically, so ``out`` may be ``src`` itself).
+    """
+    path, out = resolve_weights(src), Path(out)
+    load_model(path)  # checks the source
+    d = torch.load(path, map_location="cpu", weights_only=True)
+    d.update(_plain(entries))
+    validate_meta(d, source=out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save(d, tmp)
+    os.replace(tmp, out)
+    return out
 
 
 def resolve_weights(path_or_name: str | Path) -> Path:
@@ -191,4 +230,7 @@ def load_model(
     model.to(device).eval()
     meta = {k: v for k, v in d.items() if k != "state_dict"}
     model_id = hashlib.sha256(raw).hexdigest()[:12]
-    return LoadedModel(model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta, model_id)
+    trees = read_trees(d, config, path)
+    return LoadedModel(
+        model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta, model_id, trees
+    )

@@ -21,8 +21,10 @@ from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
 from fact.model import denormals_flushed
 from fact.modelio import LoadedModel, load_model, with_prior
 from fact.pair import PairFeatures, extract_pair_features
+from fact.pairstats import pair_statistics
 from fact.scene import Edge, Scene
 from fact.sensors import SensorModel
+from fact.trees import combine
 
 # Representative epsilon of each class for the expected error: interval midpoints, 0.75 m for I4.
 CLASS_EPS_M = (0.015, 0.065, 0.175, 0.375, 0.75)
@@ -91,11 +93,10 @@ class Predictor:
         return self.input_probabilities(np.stack([f.coords for f in feats]), np.stack([f.features for f in feats]))
 
     @torch.no_grad()
-    def input_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
-        """(n, n_classes) class probabilities of network inputs: coords (n, 2m, 3), features (n, 2m, 8).
+    def network_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """(n, n_classes) the network's own probabilities (no prior, no trees): coords (n, 2m, 3), features (n, 2m, 8).
 
-        The mean over TTA_DRAWS random point subsets when the network takes fewer points than given,
-        under the model's class prior (modelio.with_prior).
+        The mean over TTA_DRAWS random point subsets when the network takes fewer points than given.
         """
         coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
         n_all, n = coords.shape[1], self.n_points
@@ -109,7 +110,16 @@ class Predictor:
                 for _ in range(TTA_DRAWS):
                     idx = torch.randperm(n_all, generator=gen)[:n]
                     probs = probs + torch.softmax(model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
-        return with_prior(probs.numpy(), self.loaded.class_prior)
+        return probs.numpy()
+
+    def input_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """(n, n_classes) class probabilities of network inputs (see network_probabilities): pooled with the
+        model's statistics trees where it has them (fact.trees.combine), under its class prior (with_prior)."""
+        probs = self.network_probabilities(coords, features)
+        trees = self.loaded.trees
+        if trees is not None:
+            probs = combine(probs, trees.log_probabilities(pair_statistics(features)), trees.weight).astype(np.float32)
+        return with_prior(probs, self.loaded.class_prior)
 
     def score_pair(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel) -> tuple[np.ndarray, PairFeatures]:
         """Class probabilities of one registered pair, and its features for display."""
