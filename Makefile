@@ -50,8 +50,8 @@ lint: $(STAMP)
 # shipped model against their ground truth: eval/report.json and eval/confusion.png (features cached in
 # eval/features; `make eval EVAL_ARGS="--model other.pt"` scores another model on them).
 # A second set, scenes/eval/errors/*.yaml, has no registration: every edge carries an error of a uniformly drawn
-# class about a random axis (as a poses file with injected errors gives): eight drives and a second draw of the
-# same recipes with fresh seeds (confirm_*.yaml); `make eval` scores all sixteen into eval/errors.
+# class about a random axis (as a poses file with injected errors gives): eight drives and second and third draws of
+# the same recipes with fresh seeds (confirm_*.yaml, third_*.yaml); `make eval` scores all 24 into eval/errors.
 # A third, eval/real and eval/real_os128: errors of every class injected into real pairs (`fact probe`): the
 # HDL-32E pair (scenes/real/hdl32_pair) and the first two Ouster OS1-128 street scans (scenes/real/os128_street).
 REAL_PAIR := scenes/real/hdl32_pair
