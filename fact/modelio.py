@@ -177,8 +177,8 @@ def save_model(path: str | Path, model: PointTransformerNet, config: ModelConfig
 def write_with(src: str | Path, out: str | Path, **entries: Any) -> Path:
     """Copy weights file ``src`` (path or shipped name) to ``out`` with metadata entries added or replaced.
 
-    The network and its metadata are kept byte for byte; the result is validated before it is written
-    (atomically, so ``out`` may be ``src`` itself).
+    The network's tensors and the other entries are kept as they are; the result is validated before it
+    is written (atomically, so ``out`` may be ``src`` itself).
     """
     path, out = resolve_weights(src), Path(out)
     load_model(path)  # checks the source
