@@ -63,6 +63,10 @@ def fit_trees(config: TrainConfig, model: str | Path, out: str | Path, progress:
     loaded = load_model(model)
     if loaded.config.head != "classification":
         raise FactError("statistics trees need a classification network", model)
+    if (config.balance != "none") != (loaded.class_prior is not None):
+        # both opinions must be posteriors for the same class mix before the prior is applied once
+        raise FactError(f"balance {config.balance!r} differs from the network's training (class prior: "
+                        f"{'yes' if loaded.class_prior is not None else 'none'}); balance the trees as the network was")  # fmt: skip
     splits = resolve_splits(config)
     train_ds = FeatureDataset(config.data, scenes=splits["train"], drop_sources=config.drop_sources)
     val_ds = FeatureDataset(config.data, scenes=splits["val"], drop_sources=config.drop_sources)

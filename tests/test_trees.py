@@ -124,6 +124,8 @@ def test_train_trees_adds_trees_the_predictor_uses(tmp_path):
                       epochs=1, progress=False, balance="weights", **scenes)  # fmt: skip
     train(cfg)  # a network that has learnt nothing (lr 1e-6, one epoch)
     net_file, out = tmp_path / "run" / "model.pt", tmp_path / "with_trees.pt"
+    with pytest.raises(FactError, match="balance"):
+        fit_trees(cfg.model_copy(update={"balance": "none"}), net_file, out, progress=False)
     result = fit_trees(cfg, net_file, out, progress=False)
     assert result["weight"] > 0 and result["val_score"] > result["val_score_network"]
     torch.load(out, weights_only=True)
