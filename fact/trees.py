@@ -49,7 +49,6 @@ class TreeEnsemble:
         x = np.asarray(stats, np.float64)
         if x.ndim != 2 or x.shape[1] != len(STAT_NAMES):
             raise FactError(f"statistics of shape {x.shape}, expected (n, {len(STAT_NAMES)})")
-        rows = np.arange(len(x))
         node = np.broadcast_to(self.roots.reshape(1, -1), (len(x), self.roots.size)).copy()  # (n, trees)
         while True:
             inner = ~self.leaf[node]
@@ -57,7 +56,7 @@ class TreeEnsemble:
                 break
             r, t = np.nonzero(inner)
             nd = node[r, t]
-            v = x[rows[r], self.feature[nd]]
+            v = x[r, self.feature[nd]]
             go_left = np.where(np.isnan(v), self.missing_left[nd], v <= self.threshold[nd])
             node[r, t] = np.where(go_left, self.left[nd], self.right[nd])
         scores = self.value[node].reshape(len(x), *self.roots.shape).sum(1)
