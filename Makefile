@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-slow lint browser-deps clean-cache system-deps eval bench-viewer
+.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -33,14 +33,18 @@ demo: $(STAMP)
 	$(VENV)/bin/factviz demo --cache $(CACHE)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q -m "not slow and not browser"
 
 # Debian's chromium and chromium-driver for the browser tests (never a downloaded browser).
 browser-deps:
 	@command -v chromium >/dev/null || (apt-get update -qq && apt-get install -y -qq chromium chromium-driver >/dev/null)
 
+# The browser tests build what they drive (the tiny scene; the demo scene into the cache, as `make demo`).
+test-browser: $(STAMP) browser-deps
+	$(PY) -m pytest -q -m browser
+
 test-slow: $(STAMP) browser-deps
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m "slow or browser"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check fact factviz tests scripts

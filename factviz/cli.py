@@ -18,7 +18,6 @@ app = typer.Typer(
     help="Review and fix a registered lidar map in the browser: factviz SCENE (= factviz open SCENE), "
     "factviz demo, factviz export SCENE.",
 )
-DEMO_RECIPE = Path(__file__).resolve().parent / "demo.yaml"  # package data: the demo works from an installed wheel
 
 
 @app.callback()
@@ -51,26 +50,12 @@ def demo(
     port: int = PORT,
     no_viewer: bool = typer.Option(False, "--no-viewer", help="prepare the demo scene and exit"),
 ) -> None:
-    """Simulate the demo scene on first run (cached), then open it."""
-    from fact.modelio import MODELS_DIR
-    from fact.sim.cache import cached_scene
+    """Simulate the demo scene on first run and score its edges (both cached), then open it."""
+    from factviz.demo import prepare_demo
 
-    root = cached_scene(DEMO_RECIPE, cache)
+    root = prepare_demo(cache)
     typer.echo(f"demo scene ready: {root}")
-    if (MODELS_DIR / "pcr.pt").exists():
-        from fact.predict import Predictor, predict_scene, predictions_json, predictions_model_id, write_predictions
-
-        predictor = Predictor("pcr")
-        if predictions_model_id(root / "predictions.json") != predictor.model_id:  # missing, or another version's
-            from fact.scene import load_scene
-
-            scene = load_scene(root)
-            preds = predict_scene(scene, predictor)
-            write_predictions(
-                root / "predictions.json", predictions_json("pcr", preds, scene, model_id=predictor.model_id)
-            )
-    if (root / "predictions.json").exists():
-        typer.echo(f"predictions: {root / 'predictions.json'}")
+    typer.echo(f"predictions: {root / 'predictions.json'}")
     if not no_viewer:
         from factviz.app import serve
 

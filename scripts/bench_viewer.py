@@ -28,7 +28,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_frame, open_page  # noqa: E402
 
-from factviz.cli import DEMO_RECIPE  # noqa: E402
+from factviz.demo import DEMO_RECIPE  # noqa: E402
 
 TARGETS = {"startup_s": 10.0, "select_s": 1.0, "snap_s": 2.0, "predict_150_edges_s": 150.0}
 NOT_COPIED = {"predictions.json", "corrections.jsonl", "export", ".factviz_cache"}

@@ -11,7 +11,7 @@ from fact.sensors import HDL32E, HDL64E
 from fact.sim.drive import drive_poses, poses_from_trajectory
 from fact.sim.recipe import get_lidar, get_poses, get_world, load_recipe, scan_rng
 from fact.sim.worlds import build_world
-from factviz.cli import DEMO_RECIPE
+from factviz.demo import DEMO_RECIPE
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 

@@ -4,12 +4,12 @@ The scene has no predictions, so the app scores it first (the progress path). Th
 from the review queue, colours it by co-visibility and by evidence, nudges it with the snap fields,
 re-registers and applies, undoes by hotkey and redoes by button, has a second tab accept the edge (the
 first tab's proposal is dropped), selects an edge by clicking it in 3-D, exports, downloads, and checks
-the files and the journal. A second test opens a copy of the cached demo scene (180 scans; skipped when
-it is not cached), inspects its worst edge, snaps it to the ground truth in the fields and runs the
-paper's fix-every-flagged-edge demo. Screenshots go to tests/artifacts/, the docs' three (viewer_map,
-viewer_pair_covisibility, viewer_snap_gizmo) to docs/ (from the demo, else from the tiny scene); the
-times the server and the browser measure go to tests/artifacts/timings_*.json (benchmark numbers, not
-asserted). Needs Debian's chromium and chromium-driver (apt-get) and playwright (pip), never a
+the files and the journal. A second test opens a copy of the demo scene (180 scans; simulated and
+scored into the scene cache first when it is not there, as `make demo` does), inspects its worst edge,
+snaps it to the ground truth in the fields and runs the paper's fix-every-flagged-edge demo.
+Screenshots go to tests/artifacts/, the docs' three (viewer_map, viewer_pair_covisibility,
+viewer_snap_gizmo) to docs/ from the demo; the times the server and the browser measure go to
+tests/artifacts/timings_*.json (benchmark numbers, not asserted). Needs Debian's chromium and chromium-driver (apt-get) and playwright (pip), never a
 downloaded browser.
 """
 
@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import re
 import shutil
 import time
@@ -36,11 +35,10 @@ from viewer_harness import (
     wait_until,
 )
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.browser
 
 ARTIFACTS = REPO / "tests" / "artifacts"
 DOCS = REPO / "docs"
-DEMO = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact")) / "scenes"
 
 
 @pytest.fixture(scope="module")
@@ -74,9 +72,12 @@ def _shot(page, name: str, docs_name: str | None = None) -> Path:
     return path
 
 
-def _demo_roots() -> list[Path]:
-    """Cached demo scenes with their predictions."""
-    return sorted(p.parent for p in DEMO.glob("demo-*/predictions.json"))
+@pytest.fixture(scope="module")
+def demo_scene() -> Path:
+    """The demo scene with its predictions, from the scene cache (FACT_CACHE), prepared as `make demo` does."""
+    from factviz.demo import prepare_demo
+
+    return prepare_demo()
 
 
 def _journal(root: Path) -> list[dict]:
@@ -162,10 +163,9 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         _shot(page, "viewer_scoring_progress.png")
         wait_until(lambda: (tiny_scene / "predictions.json").exists(), 300, "the whole-scene prediction")
         page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=30_000)
-        no_demo = not _demo_roots()  # else the demo test takes the docs' shots
-        _shot(page, "viewer_map_tiny.png", "viewer_map.png" if no_demo else None)
+        _shot(page, "viewer_map_tiny.png")
 
-        (target, source), t_select, t_snap = _inspect(page, "tiny", docs=no_demo)
+        (target, source), t_select, t_snap = _inspect(page, "tiny")
         page.get_by_text("Snap gizmo", exact=True).first.click()
 
         # re-register from the current estimate and apply
@@ -243,14 +243,11 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
     (ARTIFACTS / "timings_tiny.json").write_text(json.dumps(times, indent=1))  # measured, not asserted
 
 
-def test_demo_scene_screenshots_and_times(browser, tmp_path):
-    """The docs' screenshots and the times on the cached demo scene (180 scans, predictions); skipped if not cached."""
-    roots = _demo_roots()
-    if not roots:
-        pytest.skip("the demo scene is not cached with predictions (run `factviz demo --no-viewer`)")
+def test_demo_scene_screenshots_and_times(browser, demo_scene, tmp_path):
+    """The docs' screenshots and the times on the demo scene (180 scans, predictions)."""
     ARTIFACTS.mkdir(exist_ok=True)
     root = tmp_path / "demo"  # a copy: the fix below must not touch the user's cached scene
-    shutil.copytree(roots[-1], root, ignore=shutil.ignore_patterns("corrections.jsonl*", "export", ".export*"))
+    shutil.copytree(demo_scene, root, ignore=shutil.ignore_patterns("corrections.jsonl*", "export", ".export*"))
     server = Server(root, ARTIFACTS / "factviz_demo.log")
     try:
         page = open_page(browser, server.url)
@@ -259,7 +256,7 @@ def test_demo_scene_screenshots_and_times(browser, tmp_path):
         _shot(page, "viewer_map_demo.png", "viewer_map.png")
         from fact.scene import load_scene
 
-        scene = load_scene(roots[-1])
+        scene = load_scene(demo_scene)
         gt = {e.key: scene.gt_relative(e) for e in scene.edges}
         _, t_select, t_snap = _inspect(page, "demo", docs=True, snap_to=gt.get)
 

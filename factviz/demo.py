@@ -1,0 +1,26 @@
+"""The embedded demo scene: simulated once into the cache and scored by the shipped model (cached too)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+DEMO_RECIPE = Path(__file__).resolve().parent / "demo.yaml"  # package data: the demo works from an installed wheel
+
+
+def prepare_demo(cache: str | Path | None = None, model: str = "pcr") -> Path:
+    """Folder of the demo scene with its predictions.json, simulating and scoring what the cache lacks.
+
+    Predictions made by other weights than the shipped model's are replaced.
+    """
+    from fact.predict import Predictor, predict_scene, predictions_json, predictions_model_id, write_predictions
+    from fact.scene import load_scene
+    from fact.sim.cache import cached_scene
+
+    root = cached_scene(DEMO_RECIPE, cache)
+    predictor = Predictor(model)
+    if predictions_model_id(root / "predictions.json") != predictor.model_id:  # missing, or another version's
+        scene = load_scene(root)
+        preds = predict_scene(scene, predictor)
+        doc = predictions_json(model, preds, scene, model_id=predictor.model_id)
+        write_predictions(root / "predictions.json", doc)
+    return root
