@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import sys
 
-import click
 import typer
 
 from fact.errors import FactError
+
+try:  # typer >= 0.20 carries its own copy of click
+    from typer import Abort, Exit
+    from typer._click.exceptions import ClickException
+except ImportError:  # older typer runs on click
+    from click.exceptions import Abort, ClickException, Exit
 
 
 def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
@@ -17,12 +22,12 @@ def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
     except FactError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    except click.ClickException as exc:
+    except ClickException as exc:
         exc.show()
         return 2
-    except click.exceptions.Abort:
+    except Abort:
         print(f"{prog}: aborted", file=sys.stderr)
         return 130
-    except click.exceptions.Exit as exc:
+    except Exit as exc:
         return exc.exit_code
     return 0

@@ -14,6 +14,9 @@ CLASS_BOUNDS_M: tuple[float, ...] = (0.03, 0.10, 0.25, 0.50)
 N_CLASSES = len(CLASS_BOUNDS_M) + 1
 CLASS4_MAX_EPS_M = 10.0  # drawn class-4 errors are log-uniform in [0.5, 10] m
 BAD_CLASS = 3  # classes >= this are "bad" edges: epsilon >= 0.25 m
+# Representative epsilon of each class (the expected error's weights): interval midpoints, 1.5x the last bound for I4.
+_EDGES = (0.0, *CLASS_BOUNDS_M)
+CLASS_EPS_M: tuple[float, ...] = (*((a + b) / 2 for a, b in zip(_EDGES[:-1], _EDGES[1:])), 1.5 * CLASS_BOUNDS_M[-1])
 
 # The CorAl-style synthetic task: class k is (theta, e_d) = (0.01 k rad, 0.1 k m), k = 0..9.
 SYNTHETIC_LEVELS: tuple[tuple[float, float], ...] = tuple((0.01 * k, 0.1 * k) for k in range(10))

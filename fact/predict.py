@@ -17,18 +17,13 @@ import torch
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, SYNTHETIC_LEVELS, pcr_class
-from fact.model import denormals_flushed
-from fact.modelio import LoadedModel, load_model, with_prior
-from fact.pair import PairFeatures, extract_pair_features
-from fact.pairstats import pair_statistics
-from fact.scene import Edge, Scene
+from fact.features.pair import PairFeatures, extract_pair_features
+from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, CLASS_EPS_M, SYNTHETIC_LEVELS, pcr_class
+from fact.io.scene import Edge, Scene
+from fact.learn.infer import class_probabilities
+from fact.learn.weights import LoadedModel, load_model
+from fact.mapping.degeneracy import scan_constraint
 from fact.sensors import SensorModel
-from fact.trees import combine
-
-# Representative epsilon of each class for the expected error: interval midpoints, 0.75 m for I4.
-CLASS_EPS_M = (0.015, 0.065, 0.175, 0.375, 0.75)
-TTA_DRAWS = 4  # random point subsets averaged when the network takes fewer points than extracted
 
 
 @dataclass
@@ -88,43 +83,19 @@ class Predictor:
                                      sinkhorn_max_points=settings.get("sinkhorn_max_points"),
                                      max_points=settings.get("max_points"))  # fmt: skip
 
-    def probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
+    def probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
+        """(n, n_classes) class probabilities of network inputs, coords (n, 2m, 3) and features (n, 2m, 8)
+        (fact.learn.infer.class_probabilities)."""
+        return class_probabilities(self.loaded, coords, features, self.seed)
+
+    def pair_probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
         """(n, n_classes) class probabilities of featurised pairs."""
-        return self.input_probabilities(np.stack([f.coords for f in feats]), np.stack([f.features for f in feats]))
-
-    @torch.no_grad()
-    def network_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
-        """(n, n_classes) the network's own probabilities (no prior, no trees): coords (n, 2m, 3), features (n, 2m, 8).
-
-        The mean over TTA_DRAWS random point subsets when the network takes fewer points than given.
-        """
-        coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
-        n_all, n = coords.shape[1], self.n_points
-        model = self.loaded.model
-        with denormals_flushed():
-            if n >= n_all:
-                probs = torch.softmax(model(coords, x), -1)
-            else:
-                gen = torch.Generator().manual_seed(self.seed)
-                probs = 0
-                for _ in range(TTA_DRAWS):
-                    idx = torch.randperm(n_all, generator=gen)[:n]
-                    probs = probs + torch.softmax(model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
-        return probs.numpy()
-
-    def input_probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
-        """(n, n_classes) class probabilities of network inputs (see network_probabilities): pooled with the
-        model's statistics trees where it has them (fact.trees.combine), under its class prior (with_prior)."""
-        probs = self.network_probabilities(coords, features)
-        trees = self.loaded.trees
-        if trees is not None:
-            probs = combine(probs, trees.log_probabilities(pair_statistics(features)), trees.weight).astype(np.float32)
-        return with_prior(probs, self.loaded.class_prior)
+        return self.probabilities(np.stack([f.coords for f in feats]), np.stack([f.features for f in feats]))
 
     def score_pair(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel) -> tuple[np.ndarray, PairFeatures]:
         """Class probabilities of one registered pair, and its features for display."""
         f = self.features(target_pts, source_pts, T, sensor)
-        return self.probabilities([f])[0], f
+        return self.pair_probabilities([f])[0], f
 
     def score_edge(self, scene: Scene, edge: Edge, T: np.ndarray | None = None) -> EdgePrediction:
         """Score one edge of a scene (optionally with another estimate T)."""
@@ -156,13 +127,13 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
 
     def flush() -> None:
         if pending:
-            probs = predictor.probabilities([f for _, f in pending])
+            probs = predictor.pair_probabilities([f for _, f in pending])
             for (k, _), p in zip(pending, probs):
                 out[k] = summarise(p, edges[k].target, edges[k].source, edges[k].kind)
             pending.clear()
 
     with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
-        for k, f in enumerate(edge_features(scene, predictor, edges, workers)):
+        for k, f in enumerate(parallel_edge_features(scene, predictor, edges, workers)):
             if f is not None:
                 pending.append((k, f))
             if len(pending) >= batch:
@@ -174,7 +145,7 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
     return out
 
 
-def edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int):
+def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int):
     """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers."""
     _JOB.update(scene=scene, edges=edges, predictor=predictor)
     # Unlike multiprocessing.Pool, which waits forever for a worker that died, the executor raises.
@@ -200,7 +171,7 @@ def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = 
     edges' estimates and a sample of the scans' points (a re-simulated scene gets new features), so that
     evaluating another model with the same feature settings skips extraction.
     """
-    from fact.shards import config_hash
+    from fact.learn.shards import config_hash
 
     settings = predictor.loaded.meta.get("feature_settings") or {}
     scans = hashlib.blake2b(digest_size=16)
@@ -216,7 +187,7 @@ def scene_inputs(scene: Scene, predictor: Predictor, cache: str | Path | None = 
     coords = np.zeros((len(scene.edges), m, 3), np.float32)
     feats = np.zeros((len(scene.edges), m, 8), np.float32)
     ok = np.zeros(len(scene.edges), bool)
-    jobs = edge_features(scene, predictor, scene.edges, min(2, os.cpu_count() or 1))
+    jobs = parallel_edge_features(scene, predictor, scene.edges, min(2, os.cpu_count() or 1))
     for k, f in enumerate(tqdm(jobs, total=len(scene.edges), desc="features", unit="edge", disable=not progress)):
         if f is not None:
             coords[k], feats[k], ok[k] = f.coords, f.features, True
@@ -236,7 +207,7 @@ def predict_inputs(
     idx = np.flatnonzero(ok)
     for a in range(0, len(idx), batch):
         ks = idx[a : a + batch]
-        for k, p in zip(ks, predictor.input_probabilities(coords[ks], feats[ks])):
+        for k, p in zip(ks, predictor.probabilities(coords[ks], feats[ks])):
             e = scene.edges[k]
             out[k] = summarise(p, e.target, e.source, e.kind)
     return out
@@ -265,8 +236,8 @@ def predictions_json(
         row = asdict(p)
         if task != "pcr" or not math.isfinite(row["expected_error_m"]):
             row["expected_error_m"] = None
-        if scene is not None:  # what the target scan's geometry cannot confirm (fact.degeneracy)
-            c = scene.translation_constraint(p.target)
+        if scene is not None:  # what the target scan's geometry cannot confirm (fact.mapping.degeneracy)
+            c = scan_constraint(scene, p.target)
             row.update(constraint_share=c.share, weak_axis=list(c.axis), weakly_constrained=c.weak)
         if scene is not None and scene.gt_poses is not None:
             eps = scene.true_epsilon(scene.edges[k])

@@ -30,32 +30,6 @@ def log(msg: str) -> None:
     print(f"factviz: {msg}", file=sys.stderr, flush=True)
 
 
-class LatestWorker:
-    """Runs jobs one at a time in its own thread; a job submitted while another waits replaces the waiting one."""
-
-    def __init__(self, app: ViewerApp, client=None, name: str = "factviz-worker"):
-        self.app, self.client, self.name = app, client, name
-        self._cond = threading.Condition()
-        self._next: Callable[[], None] | None = None
-        self._thread: threading.Thread | None = None
-
-    def submit(self, fn: Callable[[], None]) -> None:
-        with self._cond:
-            self._next = fn
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._loop, name=self.name, daemon=True)
-                self._thread.start()
-            self._cond.notify()
-
-    def _loop(self) -> None:
-        while True:
-            with self._cond:
-                while self._next is None:
-                    self._cond.wait()
-                fn, self._next = self._next, None
-            self.app.spawn(fn, name=self.name, client=self.client).join()
-
-
 def world_sample(overview: Overview, poses: np.ndarray, n: int = 200_000) -> np.ndarray:
     """About n overview points in world coordinates (for colour ranges and framing)."""
     step = max(1, sum(len(p) for p in overview.points) // n)

@@ -12,8 +12,8 @@ def prepare_demo(cache: str | Path | None = None, model: str = "pcr") -> Path:
 
     Predictions made by other weights than the shipped model's are replaced.
     """
+    from fact.io.scene import load_scene
     from fact.predict import Predictor, predict_scene, predictions_json, predictions_model_id, write_predictions
-    from fact.scene import load_scene
     from fact.sim.cache import cached_scene
 
     root = cached_scene(DEMO_RECIPE, cache)

@@ -196,7 +196,7 @@ EVIDENCE = {"sinkhorn": "Sinkhorn divergence", "entropy": "joint − own entropy
 
 def evidence_values(features: np.ndarray, kind: str) -> np.ndarray:
     """Per-sample misalignment evidence from the (2n,8) feature matrix; NaN where it is undefined."""
-    from fact.features import FEATURE_INDEX, SINKHORN_EMPTY
+    from fact.features.local import FEATURE_INDEX, SINKHORN_EMPTY
 
     F = np.asarray(features, np.float64)
     if kind == "sinkhorn":

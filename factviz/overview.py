@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fact.scene import Scan
+from fact.io.scene import Scan
 from factviz.draw import voxel_downsample
 
 CACHE_DIR = ".factviz_cache"

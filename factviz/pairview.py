@@ -15,7 +15,6 @@ import numpy as np
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, pcr_class, to_xyz_rpy
 from fact.predict import EdgePrediction
-from factviz.app import LatestWorker
 from factviz.draw import (
     EVIDENCE,
     FILTERED_COLOR,
@@ -30,6 +29,7 @@ from factviz.draw import (
     wxyz_position,
 )
 from factviz.review import Conflict, Proposal
+from factviz.worker import LatestWorker
 
 PAIR_POINT_M = 0.07
 EVIDENCE_POINT_M = 0.3
@@ -78,7 +78,7 @@ class PairPanel:
         self._mine = False
         self._token = 0
         self._last_numbers = 0.0
-        self.worker = LatestWorker(self.app, self.client, name=f"factviz-pair-{self.client.client_id}")
+        self.worker = LatestWorker(self.app.spawn, self.client, name=f"factviz-pair-{self.client.client_id}")
         self._build_gui()
 
     # ---- GUI ---------------------------------------------------------------------------------------

@@ -20,11 +20,11 @@ from typing import get_args
 import numpy as np
 
 from fact.errors import FactError
-from fact.export import EXPORT_FILES, export_scene
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, invert, pcr_class, rotation_angle
+from fact.io.export import EXPORT_FILES, export_scene
+from fact.io.scene import atomic_dir
+from fact.mapping.trajectory import ate, rpe
 from fact.predict import EdgePrediction
-from fact.scene import atomic_dir
-from fact.trajectory import ate, rpe
 from factviz.review import Review, Status
 
 REPORT_FILES = {"csv": "report.csv", "json": "report.json"}

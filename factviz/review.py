@@ -30,11 +30,11 @@ from typing import Literal
 
 import numpy as np
 
-from fact.degeneracy import Constraint
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
+from fact.io.scene import Edge, Scene, load_scene
+from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import EdgePrediction, Predictor, summarise
-from fact.scene import Edge, Scene, load_scene
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
 Status = Literal["unreviewed", "accepted", "fixed", "rejected"]
@@ -203,8 +203,8 @@ class Review:
         return sorted(out, key=self.priority, reverse=True)
 
     def constraint(self, k: int) -> Constraint:
-        """How well edge k's target scan pins down translation (fact.degeneracy), computed once per scan."""
-        return self.scene.translation_constraint(self.states[k].edge.target)
+        """How well edge k's target scan pins down translation (fact.mapping.degeneracy), computed once per scan."""
+        return scan_constraint(self.scene, self.states[k].edge.target)
 
     def true_epsilon(self, k: int, T: np.ndarray | None = None) -> float | None:
         """Ground-truth epsilon of edge k's measurement (or of T), when the scene has ground truth."""
@@ -246,8 +246,8 @@ class Review:
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
-        from fact.odometry import FINE, ODOMETRY_DEFAULTS, crop_range, reregister
-        from fact.registration import register
+        from fact.mapping.odometry import ODOMETRY_DEFAULTS
+        from fact.mapping.registration import FINE, crop_range, register, reregister
 
         s = self.states[k]
         rev = s.revision
@@ -299,7 +299,7 @@ class Review:
         'reregister' registers the pair again, by GICP between a coarse and a fine stage, from a motion-model guess
         (the neighbouring odometry edge's T) for odometry edges and from the current T for loops.
         """
-        from fact.odometry import crop_range, reregister
+        from fact.mapping.registration import crop_range, reregister
 
         if variant == "gt" and self.scene.gt_poses is None:
             raise FactError("the scene has no ground truth to fix edges with")
@@ -443,7 +443,7 @@ class Review:
 
     def _recompute(self) -> None:
         """Solve the map from the active edges; mark the edges whose implied transform moved."""
-        from fact.posegraph import optimise_pose_graph, rechain
+        from fact.mapping.posegraph import optimise_pose_graph, rechain
 
         old = self.poses
         if not self._done:

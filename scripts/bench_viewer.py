@@ -118,7 +118,7 @@ def unpredicted_copy(src: Path, dst: Path) -> Path:
 
 def bench_predict(browser: Any, scene: Path, tmp: Path, port: int | None) -> dict[str, Any]:
     """Open an unpredicted copy: launch until the progress bar is gone, edges/s, projected time for 150."""
-    from fact.scene import load_scene
+    from fact.io.scene import load_scene
 
     root = unpredicted_copy(scene, tmp / "unpredicted" / scene.name)
     n_edges = len(load_scene(root).edges)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fact.formats.nuscenes import write_nuscenes_bin
+from fact.io.pointbin import write_nuscenes_bin
 
 
 def rot_z(a: float) -> tuple[list[float], np.ndarray]:

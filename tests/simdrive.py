@@ -1,6 +1,6 @@
 """A short simulated HDL-32E urban drive for tests: scans, ground truth and odometry edges from it."""
 
-from fact.scene import Scene, odometry_edges
+from fact.io.scene import Scene, odometry_edges
 from fact.sim.recipe import Recipe
 from fact.sim.simulate import simulate_scans
 

@@ -5,11 +5,11 @@ import pytest
 
 from fact.cli import app
 from fact.cliutil import run_app
-from fact.formats.kitti import write_kitti_sequence
-from fact.formats.kitti_poses import write_kitti_poses
-from fact.formats.pointbin import write_bin
 from fact.geometry import from_xyz_rpy
-from fact.scene import Scan, Scene, odometry_edges
+from fact.io.kitti import write_kitti_sequence
+from fact.io.kitti_poses import write_kitti_poses
+from fact.io.pointbin import write_bin
+from fact.io.scene import Scan, Scene, odometry_edges
 from fact.sensors import HDL64E
 
 

@@ -1,13 +1,13 @@
 import numpy as np
 
-from fact.covisibility import (
+from fact.features.covisibility import (
     HullView,
     covisibility_scores,
     hidden_point_removal,
     pair_covisibility,
     spherical_flip,
 )
-from fact.reference_features import reference_covisibility
+from fact.features.reference import reference_covisibility
 
 
 def grid_face(axis, value, n=25, lo=-1.0, hi=1.0):
@@ -128,7 +128,7 @@ def test_matches_the_open3d_reference():
 
 
 def test_own_sensor_runs_are_rigid_invariant_and_cached():
-    from fact.covisibility import _own_views, own_view
+    from fact.features.covisibility import _own_views, own_view
     from fact.geometry import from_xyz_rpy, transform_points
 
     rng = np.random.default_rng(4)
@@ -148,7 +148,7 @@ def test_own_sensor_runs_are_rigid_invariant_and_cached():
 
 
 def _own_view_in_child(points):
-    from fact.covisibility import own_view
+    from fact.features.covisibility import own_view
 
     own_view(points, np.zeros(3))
 
@@ -157,7 +157,7 @@ def test_own_view_works_in_a_child_forked_while_the_cache_lock_is_held():
     # the viewer forks feature workers while a re-scoring thread may be inside own_view
     import multiprocessing as mp
 
-    import fact.covisibility as cov
+    import fact.features.covisibility as cov
 
     a, b = two_walls()
     with cov._own_lock:

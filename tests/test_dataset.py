@@ -6,10 +6,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from fact.dataset import BuildConfig, build_dataset, scene_items
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
-from fact.shards import load_shard, read_meta, shard_files
+from fact.learn.dataset import BuildConfig, build_dataset, scene_items
+from fact.learn.shards import load_shard, read_meta, shard_files
 
 
 @pytest.mark.parametrize("target", [0.02, 0.2, 1.5, 8.0])
@@ -66,7 +66,7 @@ def test_more_perturbed_items_per_pair_get_their_own_keys_and_seeds():
 
 
 def test_scene_spacing_follows_the_configured_range():
-    from fact.dataset import scene_recipe
+    from fact.learn.dataset import scene_recipe
     from fact.sensors import get_sensor
 
     for lo, hi in [(0.6, 1.4), (1.5, 4.5)]:
@@ -81,7 +81,7 @@ def test_scene_spacing_follows_the_configured_range():
 
 
 def test_world_presets_and_lidar_variation_in_the_recipes():
-    from fact.dataset import BUILD_SENSORS, SENSORS, WORLD_PRESETS, scene_recipe, styles_sensors
+    from fact.learn.dataset import BUILD_SENSORS, DEFAULT_SENSORS, WORLD_PRESETS, scene_recipe, styles_sensors
     from fact.sim.lidar import LidarEffects
 
     plain = BuildConfig(styles=("urban", "alley"))
@@ -99,12 +99,15 @@ def test_world_presets_and_lidar_variation_in_the_recipes():
     with pytest.raises(FactError, match="unknown forest; choose from"):
         styles_sensors("urban,forest", ("urban",), ("urban", "alley"))
     # The simulated Ouster OS1-128 is a builder sensor, not a default one.
-    assert "os128" not in SENSORS and styles_sensors("hdl64,os128", SENSORS, BUILD_SENSORS) == ("hdl64", "os128")
+    assert "os128" not in DEFAULT_SENSORS and styles_sensors("hdl64,os128", DEFAULT_SENSORS, BUILD_SENSORS) == (
+        "hdl64",
+        "os128",
+    )
     assert scene_recipe(BuildConfig(sensors=("os128",), styles=("facade",)), 0).sensor == "os128"
 
 
 def test_resuming_with_other_scene_options_is_refused(tmp_path):
-    from fact.dataset import check_resume
+    from fact.learn.dataset import check_resume
 
     cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1,), styles=("corridor",), sensors=("hdl32",),
                       n_samples=64, workers=1)  # fmt: skip

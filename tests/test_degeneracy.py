@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fact.degeneracy import WEAK_CONSTRAINT, translation_constraint
+from fact.mapping.degeneracy import WEAK_CONSTRAINT, translation_constraint
 
 RNG = np.random.default_rng(0)
 

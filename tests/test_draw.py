@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fact.features import FEATURE_INDEX, N_FEATURES, SINKHORN_EMPTY
+from fact.features.local import FEATURE_INDEX, N_FEATURES, SINKHORN_EMPTY
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, from_xyz_rpy
 from factviz.draw import (
     CLASS_COLORS,
@@ -129,7 +129,7 @@ def test_pose_conversions_and_world_heights():
 
 
 def test_overview_is_cached_and_shares_voxels_between_scans(tmp_path):
-    from fact.scene import Scan
+    from fact.io.scene import Scan
     from factviz.overview import CACHE_DIR, load_overview, share_voxels
 
     rng = np.random.default_rng(2)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fact.evaluate import confusion_png, pcr_metrics, recall_at_precision
+from fact.eval.metrics import confusion_png, pcr_metrics, recall_at_precision
 
 
 def test_pcr_metrics_by_hand():

@@ -3,15 +3,15 @@
 import numpy as np
 import pytest
 
-import fact.export as export
+import fact.io.export as export
 from fact.errors import FactError
-from fact.export import export_scene, merged_map
-from fact.formats.g2o import read_g2o
-from fact.formats.kitti_poses import read_kitti_poses
-from fact.formats.pointcloud import read_pcd, read_ply
-from fact.formats.tum import read_tum
 from fact.geometry import from_xyz_rpy
-from fact.scene import Scan, Scene, odometry_edges
+from fact.io.export import export_scene, merged_map
+from fact.io.g2o import read_g2o
+from fact.io.kitti_poses import read_kitti_poses
+from fact.io.pointcloud import read_pcd, read_ply
+from fact.io.scene import Scan, Scene, odometry_edges
+from fact.io.tum import read_tum
 from fact.sensors import HDL32E
 
 FAR = np.array([12345.0, -6789.0, 10.0])  # far from the origin: float32 world coordinates would lose mm

@@ -4,7 +4,7 @@ from scipy.spatial.distance import cdist, pdist
 from scipy.spatial.transform import Rotation
 
 from fact.errors import FactError
-from fact.features import (
+from fact.features.local import (
     COV_EIG_FLOOR,
     ENTROPY_FLOOR,
     FEATURE_INDEX,
@@ -14,7 +14,7 @@ from fact.features import (
     neighbourhood_radius,
     segment_covariances,
 )
-from fact.sampling import farthest_point_sampling
+from fact.features.sampling import farthest_point_sampling
 from fact.sensors import HDL32E
 
 LN_2PIE = np.log(2 * np.pi * np.e)

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.folder import frame_indices, import_folder, natural_key
-from fact.formats.kitti_poses import write_kitti_poses
-from fact.formats.pointcloud import write_points
-from fact.formats.tum import write_tum
 from fact.geometry import from_xyz_rpy
+from fact.io.assemble import frame_indices, natural_key
+from fact.io.folder import import_folder
+from fact.io.kitti_poses import write_kitti_poses
+from fact.io.pointcloud import write_points
+from fact.io.tum import write_tum
 
 NAMES = ["scan1.ply", "scan2.pcd", "scan10.bin", "scan3.PLY"]  # natural order: 1, 2, 3, 10
 
@@ -79,7 +80,7 @@ def test_helpers():
 
 
 def _graph(path, ids, pairs, rng):
-    from fact.formats.g2o import G2OGraph, write_g2o
+    from fact.io.g2o import G2OGraph, write_g2o
 
     edges = []
     for a, b in pairs:
@@ -90,7 +91,7 @@ def _graph(path, ids, pairs, rng):
 
 
 def test_pose_graph_gives_the_edges_and_their_kinds(folder, tmp_path):
-    from fact.scene import load_scene, save_scene
+    from fact.io.scene import load_scene, save_scene
 
     root, _, poses = folder
     write_kitti_poses(root / "poses.txt", poses)
@@ -111,7 +112,7 @@ def test_pose_graph_over_a_selection():
     import tempfile
     from pathlib import Path
 
-    from fact.formats.folder import graph_edges
+    from fact.io.assemble import graph_edges
 
     rng = np.random.default_rng(2)
     with tempfile.TemporaryDirectory() as d:

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.tum import read_tum, write_tum
 from fact.geometry import random_perturbation
+from fact.io.tum import read_tum, write_tum
 
 
 def _poses(n: int, seed: int = 0) -> np.ndarray:

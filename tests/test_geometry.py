@@ -85,3 +85,9 @@ def test_random_perturbation_bounds():
         assert rotation_angle(D) <= 0.05 + 1e-12
         assert np.linalg.norm(D[:3, 3]) <= 0.4 + 1e-12
         assert np.allclose(D[:3, :3] @ D[:3, :3].T, np.eye(3))
+
+
+def test_class_representatives_are_the_interval_midpoints():
+    from fact.geometry import CLASS_EPS_M
+
+    assert CLASS_EPS_M == pytest.approx((0.015, 0.065, 0.175, 0.375, 0.75))

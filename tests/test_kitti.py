@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.kitti import import_kitti, read_calib_tr, write_kitti_sequence
-from fact.formats.kitti_poses import write_kitti_poses
 from fact.geometry import from_xyz_rpy, random_perturbation
-from fact.scene import Scan, Scene, odometry_edges
+from fact.io.kitti import import_kitti, read_calib_tr, write_kitti_sequence
+from fact.io.kitti_poses import write_kitti_poses
+from fact.io.scene import Scan, Scene, odometry_edges
 from fact.sensors import HDL64E
 
 # the velodyne->cam0 transform of KITTI sequences 00-02 (rounded): a 90-degree axis swap plus an offset
@@ -115,7 +115,7 @@ def test_errors(kitti):
 
 
 def test_pose_graph_over_a_frame_selection(kitti):
-    from fact.formats.g2o import G2OGraph, write_g2o
+    from fact.io.g2o import G2OGraph, write_g2o
 
     root, scene = kitti
     pairs = [(0, 2), (2, 4), (3, 4), (0, 4)]
@@ -131,8 +131,8 @@ def test_pose_graph_over_a_frame_selection(kitti):
 
 
 def test_poses_file_rotations_are_checked_and_made_exact(tmp_path):
-    from fact.formats.kitti_poses import read_kitti_poses
     from fact.geometry import rotation_deviation
+    from fact.io.kitti_poses import read_kitti_poses
 
     T = from_xyz_rpy(1.0, 2.0, 0.5, 0.02, -0.01, 0.7)
     printed = " ".join(f"{v:.6f}" for v in T[:3].reshape(-1))  # 6 decimals: off a rotation by ~1e-6

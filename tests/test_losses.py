@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from fact.losses import (
+from fact.learn.losses import (
     cross_entropy_loss,
     distillation_loss,
     fact_loss,

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from fact.errors import FactError
-from fact.model import (
+from fact.learn.model import (
     ModelConfig,
     build_model,
     count_parameters,
@@ -12,7 +12,7 @@ from fact.model import (
     model_config,
     predict_proba,
 )
-from fact.modelio import load_model, resolve_weights, save_model, with_prior
+from fact.learn.weights import load_model, resolve_weights, save_model, with_prior
 
 FEATURES = [f"f{i}" for i in range(8)]
 TINY = dict(npoints=64, nblocks=2, base_channels=8, transformer_dim=16, head_hidden=(16, 8))

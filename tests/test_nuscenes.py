@@ -5,8 +5,8 @@ import pytest
 from nuscenes_fixture import write_nuscenes_tables
 
 from fact.errors import FactError
-from fact.formats.nuscenes import import_nuscenes, pose_from_record
-from fact.scene import odometry_edges
+from fact.io.nuscenes import import_nuscenes, pose_from_record
+from fact.io.scene import odometry_edges
 
 
 @pytest.fixture

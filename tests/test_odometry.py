@@ -6,8 +6,8 @@ from test_registration import make_scan, make_world
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, relative, rotation_angle
-from fact.odometry import estimate_odometry, make_odometry, odometry_edges_from
-from fact.scene import Scan
+from fact.io.scene import Scan
+from fact.mapping.odometry import estimate_odometry, make_odometry, odometry_edges_from
 from fact.sensors import SensorModel
 
 SENSOR = SensorModel("test", beams=32, elevation_min_rad=-0.5, elevation_max_rad=0.2, max_range_m=30.0)

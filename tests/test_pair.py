@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from fact.covisibility import pair_covisibility
 from fact.errors import FactError
-from fact.features import ENTROPY_FLOOR, FEATURE_INDEX, SINKHORN_EMPTY, neighbourhood_radius
+from fact.features.covisibility import pair_covisibility
+from fact.features.local import ENTROPY_FLOOR, FEATURE_INDEX, SINKHORN_EMPTY, neighbourhood_radius
+from fact.features.pair import edge_features, extract_pair_features
+from fact.features.reference import reference_pair_features
 from fact.geometry import from_xyz_rpy, invert, make_T, relative, transform_points
-from fact.pair import edge_features, extract_pair_features
-from fact.reference_features import reference_pair_features
-from fact.scene import Edge, Scan, Scene
+from fact.io.scene import Edge, Scan, Scene
 from fact.sensors import HDL32E, SensorModel
 
 SENSOR = SensorModel(

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.lzf import lzf_decompress
-from fact.formats.pointcloud import LazyScans, read_cloud, read_pcd, read_ply, read_scan, write_points
+from fact.io.lzf import lzf_decompress
+from fact.io.pointcloud import LazyScans, read_cloud, read_pcd, read_ply, read_scan, write_points
 
 
 def _cloud(n=500, dtype=np.float32, seed=0):

@@ -6,8 +6,8 @@ from test_registration import make_scan, make_world
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, relative
-from fact.posegraph import loop_candidates, optimise_pose_graph, rechain, register_loops
-from fact.scene import Edge, Scan, odometry_edges
+from fact.io.scene import Edge, Scan, odometry_edges
+from fact.mapping.posegraph import loop_candidates, optimise_pose_graph, rechain, register_loops
 
 
 def test_gtsam_between_error_is_rotation_first_in_source_frame():

@@ -15,12 +15,12 @@ from fact import predict as predict_module
 from fact.cli import app
 from fact.cliutil import run_app
 from fact.errors import FactError
-from fact.features import FEATURE_NAMES
-from fact.geometry import CLASS_BOUNDS_M
-from fact.model import ModelConfig, build_model
-from fact.modelio import save_model
+from fact.features.local import FEATURE_NAMES
+from fact.geometry import CLASS_BOUNDS_M, CLASS_EPS_M
+from fact.io.scene import Scan, save_scene
+from fact.learn.model import ModelConfig, build_model
+from fact.learn.weights import save_model
 from fact.predict import (
-    CLASS_EPS_M,
     Predictor,
     predict_inputs,
     predict_scene,
@@ -29,7 +29,6 @@ from fact.predict import (
     scene_inputs,
     summarise,
 )
-from fact.scene import Scan, save_scene
 
 
 @pytest.fixture(scope="module")
@@ -136,8 +135,8 @@ def test_predictions_are_made_under_the_models_class_prior(weights, scene, tmp_p
     prior = [0.5, 0.2, 0.1, 0.1, 0.1]
     torch.save({**raw, "class_prior": prior}, tmp_path / "prior.pt")
     c, f, _ = scene_inputs(scene, Predictor(weights), tmp_path / "cache", progress=False)
-    plain = Predictor(weights).input_probabilities(c, f)
-    under = Predictor(tmp_path / "prior.pt").input_probabilities(c, f)
+    plain = Predictor(weights).probabilities(c, f)
+    under = Predictor(tmp_path / "prior.pt").probabilities(c, f)
     expect = plain * prior / (plain * prior).sum(1, keepdims=True)
     np.testing.assert_allclose(under, expect, rtol=1e-5)
 

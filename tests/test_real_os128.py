@@ -2,7 +2,7 @@
 
 Known answers: the shipped transforms (our re-registration) agree with the Ouster SDK's own trajectory to
 within class I0 (< 3 cm), and a metre of injected error is called I4. At the transform itself the shipped
-model calls the pair well aligned (P(I0) + P(I1) 0.77; the session-7 weights put only 0.46 there and the
+model calls the pair well aligned (P(I0) + P(I1) 0.77; the 8d2cb257f3a0 weights put only 0.46 there and the
 rest on I2-I4, docs/MODEL_CARD.md, "Real scans").
 """
 
@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fact.formats.kitti_poses import read_kitti_poses
-from fact.formats.pointcloud import read_scan
-from fact.formats.transform import read_transform
 from fact.geometry import epsilon, from_xyz_rpy
+from fact.io.kitti_poses import read_kitti_poses
+from fact.io.pointcloud import read_scan
+from fact.io.transform import read_transform
 from fact.sensors import get_sensor
 
 STREET = Path(__file__).resolve().parents[1] / "scenes" / "real" / "os128_street"

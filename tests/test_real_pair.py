@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.pointcloud import read_cloud, read_scan
-from fact.formats.transform import read_transform
 from fact.geometry import from_xyz_rpy
+from fact.io.pointcloud import read_cloud, read_scan
+from fact.io.transform import read_transform
 
 PAIR = Path(__file__).resolve().parents[1] / "scenes" / "real" / "hdl32_pair"
 TARGET, SOURCE, T_FILE = PAIR / "target.ply", PAIR / "source.ply", PAIR / "T_target_source.txt"
@@ -90,7 +90,7 @@ def test_read_transform(tmp_path, text, match):
 
 def test_reregister_reaches_the_reference_on_the_real_pair():
     """From a 0.36 m / 1.7 degree offset; the 0.25 m voxel stage alone stopped 4.8 cm from the reference."""
-    from fact.odometry import crop_range, reregister
+    from fact.mapping.registration import crop_range, reregister
     from fact.sensors import get_sensor
 
     sensor = get_sensor("hdl32")
@@ -103,7 +103,7 @@ def test_reregister_reaches_the_reference_on_the_real_pair():
 
 
 def test_probe_refuses_nothing_to_inject():
-    from fact.probe import probe_pair
+    from fact.eval.probe import probe_pair
     from fact.sensors import get_sensor
 
     pts = np.zeros((10, 3))

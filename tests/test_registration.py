@@ -8,7 +8,7 @@ import pytest
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, rotation_angle, transform_points
-from fact.registration import adjoint, gicp, icp_point_to_plane, left_to_right_information, register
+from fact.mapping.registration import adjoint, gicp, icp_point_to_plane, left_to_right_information, register
 
 
 def _box_walls(rng, centre, size, yaw, density):

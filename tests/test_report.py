@@ -9,18 +9,18 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-import fact.export
+import fact.io.export
 import factviz.report as report
 from fact.cliutil import run_app
 from fact.errors import FactError
-from fact.export import merged_map
-from fact.formats.g2o import read_g2o
-from fact.formats.kitti_poses import read_kitti_poses
-from fact.formats.pointcloud import read_pcd, read_ply
-from fact.formats.tum import read_tum
 from fact.geometry import from_xyz_rpy, relative
+from fact.io.export import merged_map
+from fact.io.g2o import read_g2o
+from fact.io.kitti_poses import read_kitti_poses
+from fact.io.pointcloud import read_pcd, read_ply
+from fact.io.scene import Edge, Scan, Scene, odometry_edges, save_scene
+from fact.io.tum import read_tum
 from fact.predict import predictions_json, summarise, write_predictions
-from fact.scene import Edge, Scan, Scene, odometry_edges, save_scene
 from fact.sensors import HDL32E
 from factviz.cli import app
 from factviz.report import export_review, summary
@@ -162,7 +162,7 @@ def test_a_failed_export_leaves_the_previous_one(reviewed, tmp_path, monkeypatch
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    for target, name in ((report, "_write_json"), (fact.export, "write_tum")):
+    for target, name in ((report, "_write_json"), (fact.io.export, "write_tum")):
         with monkeypatch.context() as m:
             m.setattr(target, name, boom)
             with pytest.raises(RuntimeError, match="disk full"):

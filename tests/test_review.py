@@ -6,11 +6,11 @@ import warnings
 import numpy as np
 import pytest
 
-from fact.degeneracy import translation_constraint
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, relative
+from fact.io.scene import Edge, Scan, Scene, odometry_edges, save_scene
+from fact.mapping.degeneracy import translation_constraint
 from fact.predict import summarise
-from fact.scene import Edge, Scan, Scene, odometry_edges, save_scene
 from fact.sensors import HDL32E
 from factviz.journal import JOURNAL_NAME, Journal
 from factviz.review import Conflict, Proposal, Review
@@ -111,7 +111,7 @@ def test_a_stale_proposal_conflicts():
 def test_journal_replay_resumes_exactly(tmp_path):
     scene = _scene()
     save_scene(scene, tmp_path / "s")
-    from fact.scene import load_scene
+    from fact.io.scene import load_scene
 
     s = load_scene(tmp_path / "s")
     r = Review(s, _preds(s), root=tmp_path / "s")
@@ -188,4 +188,4 @@ def test_constraint_is_the_target_scans_and_computed_once():
     c = r.constraint(0)
     assert c == translation_constraint(s.scans[0].points) and r.constraint(0) is c
     # Edge 1's target is scan 1: its own entry.
-    assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(s._constraints) == {0, 1}
+    assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(s.constraints) == {0, 1}

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.formats.g2o import G2OGraph, g2o_to_rot_first, read_g2o, rot_first_to_g2o, write_g2o
 from fact.geometry import from_xyz_rpy, relative
-from fact.scene import Edge, Scan, Scene, load_scene, odometry_edges, save_scene
+from fact.io.g2o import G2OGraph, g2o_to_rot_first, read_g2o, rot_first_to_g2o, write_g2o
+from fact.io.scene import Edge, Scan, Scene, load_scene, odometry_edges, save_scene
 from fact.sensors import HDL32E
 
 

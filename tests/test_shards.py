@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from fact.errors import FactError
-from fact.shards import (
+from fact.learn.shards import (
     FeatureDataset,
     Sample,
     ShardMeta,

@@ -144,8 +144,8 @@ def test_missing_recipe(tmp_path):
 
 
 def test_recipe_with_a_trajectory_file(tmp_path):
-    from fact.formats.kitti_poses import write_kitti_poses
     from fact.geometry import from_xyz_rpy
+    from fact.io.kitti_poses import write_kitti_poses
     from fact.sim.recipe import get_poses, get_world, load_recipe
 
     traj = np.stack([from_xyz_rpy(20.0 + 2 * i, 0.0, 0.0, 0, 0, 0.01 * i) for i in range(5)])

@@ -9,8 +9,8 @@ from fact.cli import app
 from fact.cliutil import run_app
 from fact.errors import FactError
 from fact.geometry import N_CLASSES, pcr_class, relative
-from fact.mapping import perturbed_graph
-from fact.scene import Scan, Scene, load_scene, odometry_edges
+from fact.io.scene import Scan, Scene, load_scene, odometry_edges
+from fact.mapping.injected import perturbed_graph
 from fact.sensors import HDL32E
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"

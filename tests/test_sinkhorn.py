@@ -4,7 +4,7 @@ import torch
 from geomloss import SamplesLoss
 from geomloss._legacy.sinkhorn_divergence import epsilon_schedule as geomloss_schedule
 
-from fact.sinkhorn import epsilon_schedule, sinkhorn_divergences, torch_threads
+from fact.features.sinkhorn import epsilon_schedule, sinkhorn_divergences, torch_threads
 
 
 def segments(sets):

@@ -8,18 +8,18 @@ import yaml
 from test_shards import TOY_FEATURES, toy_meta, toy_samples, write_toy_shards
 
 from fact.errors import FactError
-from fact.modelio import load_model
-from fact.shards import FeatureDataset, ShardWriter
-from fact.train import (
+from fact.learn.metrics import class_figures
+from fact.learn.shards import FeatureDataset, ShardWriter
+from fact.learn.train import (
     class_prior,
     class_weights,
-    confusion_metrics,
     eval_loader,
     evaluate,
     input_stats,
     load_config,
     train,
 )
+from fact.learn.weights import load_model
 
 TINY = {
     "npoints": 128,
@@ -119,14 +119,14 @@ def test_balanced_sampling_and_regression_run(toy, tmp_path):
     assert m["eps_pred"].shape == (len(ds),) and (m["eps_pred"] >= 0).all()
 
 
-def test_confusion_metrics_by_hand():
+def test_class_figures_by_hand():
     labels = np.array([0, 0, 1, 2, 4, 4])
     pred = np.array([0, 1, 1, 4, 4, 3])
-    m = confusion_metrics(labels, pred, 5)
+    m = class_figures(labels, pred, 5)
     assert m["accuracy"] == pytest.approx(3 / 6)
     # recall per present class: 0 -> 1/2, 1 -> 1, 2 -> 0, 4 -> 1/2 (class 3 absent)
     assert m["mean_class_accuracy"] == pytest.approx((0.5 + 1 + 0 + 0.5) / 4)
-    assert m["within_one_accuracy"] == pytest.approx(5 / 6)
+    assert m["within_one"] == pytest.approx(5 / 6)
     assert m["confusion"][2][4] == 1 and sum(map(sum, m["confusion"])) == 6
     assert m["score"] == pytest.approx(0.7 * 0.5 + 0.3 * 0.5)
 
@@ -163,7 +163,7 @@ def test_bad_model_overrides_and_empty_split(toy, tmp_path):
 
 
 def test_explicit_held_out_scenes_leave_the_rest_for_training(toy, tmp_path):
-    from fact.train import resolve_splits
+    from fact.learn.train import resolve_splits
 
     cfg = toy_config(toy, tmp_path / "run", train_scenes=None, val_scenes=["scene6"], test_scenes=["scene7"])
     splits = resolve_splits(cfg)

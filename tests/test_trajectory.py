@@ -5,7 +5,7 @@ import pytest
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy
-from fact.trajectory import ate, rigid_alignment, rpe
+from fact.mapping.trajectory import ate, rigid_alignment, rpe
 
 
 def _gt(n: int = 12) -> np.ndarray:

@@ -9,14 +9,14 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 from test_train import TINY
 
 from fact.errors import FactError
-from fact.features import FEATURE_INDEX, FEATURE_NAMES, SINKHORN_EMPTY
-from fact.modelio import load_model, write_with
-from fact.pairstats import STAT_NAMES, pair_statistics
+from fact.features.local import FEATURE_INDEX, FEATURE_NAMES, SINKHORN_EMPTY
+from fact.features.pairstats import STAT_NAMES, pair_statistics
+from fact.learn.shards import Sample, ShardMeta, ShardWriter, config_hash
+from fact.learn.train import load_config, train
+from fact.learn.train_trees import choose_weight, fit_trees
+from fact.learn.trees import TreeEnsemble, combine, from_sklearn
+from fact.learn.weights import load_model, write_with
 from fact.predict import Predictor
-from fact.shards import Sample, ShardMeta, ShardWriter, config_hash
-from fact.train import load_config, train
-from fact.train_trees import choose_weight, fit_trees
-from fact.trees import TreeEnsemble, combine, from_sklearn
 
 FI = FEATURE_INDEX
 
@@ -137,8 +137,8 @@ def test_train_trees_adds_trees_the_predictor_uses(tmp_path):
     z = np.load(sorted(data.glob("shard_*.npz"))[0])
     with_trees, alone = Predictor(loaded), Predictor(dataclasses.replace(loaded, trees=None))
     p, q = (
-        with_trees.input_probabilities(z["coords"], z["features"]),
-        alone.input_probabilities(z["coords"], z["features"]),
+        with_trees.probabilities(z["coords"], z["features"]),
+        alone.probabilities(z["coords"], z["features"]),
     )
     assert p.shape == q.shape == (16, 5) and np.allclose(p.sum(1), 1, atol=1e-5)
     assert (p.argmax(1) == z["label"]).mean() > (q.argmax(1) == z["label"]).mean()

@@ -150,7 +150,7 @@ def _inspect(page, tag: str, docs: bool = False, snap_to=None) -> tuple[tuple[in
 
 
 def test_review_a_scene_in_the_browser(browser, tiny_scene):
-    from fact.scene import load_scene
+    from fact.io.scene import load_scene
 
     scene = load_scene(tiny_scene)
     ARTIFACTS.mkdir(exist_ok=True)
@@ -254,13 +254,13 @@ def test_demo_scene_screenshots_and_times(browser, demo_scene, tmp_path):
         wait_until(lambda: "startup_to_map_sent" in server.times(), 60, "the map")
         t_ready = time.perf_counter() - server.t0
         _shot(page, "viewer_map_demo.png", "viewer_map.png")
-        from fact.scene import load_scene
+        from fact.io.scene import load_scene
 
         scene = load_scene(demo_scene)
         gt = {e.key: scene.gt_relative(e) for e in scene.edges}
         _, t_select, t_snap = _inspect(page, "demo", docs=True, snap_to=gt.get)
 
-        # an edge on a weakly constrained scan (fact.degeneracy) warns in its panel; chosen through the queue
+        # an edge on a weakly constrained scan (fact.mapping.degeneracy) warns in its panel; chosen through the queue
         weak = [r for r in json.loads((root / "predictions.json").read_text())["edges"] if r.get("weakly_constrained")]
         assert weak, "the demo's corridor scans are weakly constrained"
         page.get_by_label("Edge", exact=True).click()

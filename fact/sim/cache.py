@@ -6,7 +6,7 @@ import hashlib
 import os
 from pathlib import Path
 
-from fact.scene import save_scene
+from fact.io.scene import save_scene
 
 DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact"))
 # Enters every cached scene's key: bump it when the simulator's output changes (2: HDL-64E's two laser blocks).

@@ -13,7 +13,7 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
-from fact.scene import Scan
+from fact.io.scene import Scan
 from fact.sensors import SensorModel
 from fact.sim.worlds import World
 

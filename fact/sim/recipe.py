@@ -23,8 +23,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fact.errors import FactError
-from fact.formats.kitti_poses import read_kitti_poses
-from fact.formats.tum import read_tum
+from fact.io.kitti_poses import read_kitti_poses
+from fact.io.tum import read_tum
 from fact.sensors import SENSORS, get_sensor
 from fact.sim.drive import drive_poses, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
@@ -83,7 +83,7 @@ class RegistrationSpec(_Strict):
     """How the simulated scans are registered into estimated poses and a pose graph."""
 
     # perturbed: no registration; every edge is the ground truth with an error of a uniformly drawn class
-    # (fact.mapping.perturbed_graph), an evaluation set with errors of every class.
+    # (fact.mapping.injected.perturbed_graph), an evaluation set with errors of every class.
     method: Literal["icp_p2l", "gicp", "perturbed"] = "gicp"
     loop_radius_m: float = Field(8.0, ge=0)  # 0: no loop closures
     loop_min_gap: int = Field(30, ge=1)  # scan-index gap between the two ends of a loop edge

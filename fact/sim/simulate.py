@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
-from fact.mapping import perturbed_graph, register_scene
-from fact.scene import Scene
+from fact.io.scene import Scene
+from fact.mapping.injected import perturbed_graph
+from fact.mapping.register import register_scene
 from fact.sensors import get_sensor
 from fact.sim.recipe import Recipe, get_lidar, get_poses, get_world, scan_rng
 

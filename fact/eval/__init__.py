@@ -1,0 +1,1 @@
+"""Scoring models against ground truth: metrics, probes of real pairs, timing benchmarks."""

@@ -1,0 +1,61 @@
+"""Errors of every class injected into one pair the user trusts: the model's figures on their own sensor and scans.
+
+A mapping team that has a well registered pair of its own scans (checked by hand, or from a survey) learns how
+far to trust FACT on that sensor and place: the pair is scored at its transform, then with perturbations drawn
+as the errors evaluation set draws them (a class drawn in turn, an epsilon uniform in it, a random rotation
+axis and translation direction), and the predictions are scored against the injected epsilon.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from tqdm import tqdm
+
+from fact.errors import FactError
+from fact.eval.metrics import pcr_metrics
+from fact.geometry import BAD_CLASS, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
+from fact.predict import Predictor, summarise
+from fact.sensors import SensorModel
+
+
+def probe_pair(
+    target: np.ndarray,
+    source: np.ndarray,
+    T: np.ndarray,
+    sensor: SensorModel,
+    predictor: Predictor,
+    *,
+    per_class: int = 10,
+    seed: int = 0,
+    progress: bool = True,
+) -> dict:
+    """Score the pair at T and with ``per_class`` injected errors of each class; a JSON-ready report.
+
+    Epsilon is measured over the source's returns (points at the sensor origin, no-return markers some
+    drivers write, are left out); the trusted T itself counts as error-free.
+    """
+    if per_class < 1:
+        raise FactError(f"per_class must be positive, got {per_class}")
+    src = np.asarray(source, np.float64)[:, :3]
+    src = src[np.linalg.norm(src, axis=1) > 0]
+    if len(src) == 0:
+        raise FactError("the source scan has no returns")
+    rng = np.random.default_rng(seed)
+    at_T, _ = predictor.score_pair(target, source, T, sensor)
+    rows = []
+    draws = [k for k in range(N_CLASSES) for _ in range(per_class)]
+    for k in tqdm(draws, desc="probe", unit="pair", disable=not progress):
+        T_est = T @ perturbation_for_epsilon(src, eps_in_class(k, rng), rng)
+        eps = epsilon(src, T, T_est)
+        p = summarise(predictor.score_pair(target, source, T_est, sensor)[0], 0, 1, "probe")
+        rows.append({"epsilon_m": eps, "true_class": int(pcr_class(eps)), "predicted_class": p.predicted_class,
+                     "expected_error_m": p.expected_error_m, "probabilities": p.probabilities,
+                     "T_target_source": T_est.tolist()})  # fmt: skip
+    true = np.array([r["true_class"] for r in rows])
+    pred = np.array([r["predicted_class"] for r in rows])
+    p_bad = np.array([sum(r["probabilities"][BAD_CLASS:]) for r in rows])
+    ref = summarise(at_T, 0, 1, "reference")
+    return {"model": predictor.name, "model_id": predictor.model_id, "sensor": sensor.name, "seed": seed,
+            "per_class": per_class, "at_transform": {"predicted_class": ref.predicted_class,
+            "expected_error_m": ref.expected_error_m, "probabilities": ref.probabilities},
+            "metrics": pcr_metrics(true, pred, p_bad), "pairs": rows}  # fmt: skip

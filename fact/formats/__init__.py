@@ -1,1 +1,0 @@
-"""Readers and writers for outside formats, one module per format."""

@@ -1,0 +1,290 @@
+"""ROS 1 .bag files and ROS 2 bags (sqlite3, mcap): sensor_msgs/PointCloud2 scans, read with ``rosbags``.
+
+The scan poses are T_world_body @ T_body_lidar, the body poses from a trajectory file (TUM: interpolated at the
+clouds' header stamps; KITTI: one per kept scan), from a nav_msgs/Odometry topic (interpolated likewise) or, with
+neither, from odometry over the scans. The decoded clouds are held in memory: --first/--last/--step bound it.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.io.assemble import check_count, frame_indices
+from fact.io.importers import Option, require
+from fact.io.kitti_poses import read_kitti_poses
+from fact.io.scene import Odometry, Scan, Scene, odometry_edges
+from fact.io.transform import read_transform
+from fact.io.tum import read_tum
+from fact.sensors import get_sensor
+
+POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
+ODOMETRY = "nav_msgs/msg/Odometry"
+# sensor_msgs/PointField datatypes INT8 .. FLOAT64.
+FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
+INTENSITY_FIELDS = ("intensity", "reflectivity", "i")
+# A cloud stamp may lie this far outside the trajectory's time span (the end pose is used): clock rounding,
+# a trajectory written at the first/last scan's stamp with printed decimals. Beyond it: FactError.
+STAMP_TOLERANCE_S = 1e-3
+
+
+def bag_path(source: str | Path) -> Path:
+    """The path to open: a .bag file, a ROS 2 bag folder, or the folder of a .mcap/.db3 file (the file alone
+    when its folder has no metadata.yaml)."""
+    path = Path(source)
+    if not path.exists():
+        raise FactError("bag not found", path)
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise FactError("not a ROS 2 bag folder (no metadata.yaml)", path)
+        return path
+    if path.suffix in (".mcap", ".db3"):
+        return path.parent if (path.parent / "metadata.yaml").is_file() else path
+    if path.suffix != ".bag":
+        raise FactError("not a ROS bag: expected a ROS 1 .bag file or a ROS 2 bag folder", path)
+    return path
+
+
+def cloud_dtype(fields: list[Any], point_step: int, bigendian: bool) -> np.dtype:
+    """Structured dtype of one PointCloud2 point from its fields (name, offset, datatype, count)."""
+    order, names, formats, offsets = ">" if bigendian else "<", [], [], []
+    for f in fields:
+        if f.datatype not in FIELD_TYPES:
+            raise ValueError(f"field {f.name!r} has unknown datatype {f.datatype}")
+        if f.name in names:
+            continue
+        fmt = order + FIELD_TYPES[f.datatype]
+        names.append(f.name)
+        formats.append(fmt if f.count <= 1 else (fmt, (f.count,)))
+        offsets.append(f.offset)
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
+
+
+def _column(points: np.ndarray, name: str) -> np.ndarray:
+    col = points[name]
+    return (col if col.ndim == 1 else col[:, 0]).astype(np.float32)
+
+
+def decode_cloud(msg: Any, topic: str) -> Scan:
+    """A Scan (float32 x, y, z and intensity when a field has it) of a PointCloud2 message; NaN/inf and (0,0,0)
+    points dropped."""
+    names = {f.name for f in msg.fields}
+    if not {"x", "y", "z"} <= names:
+        raise FactError(f"PointCloud2 on {topic} has no x, y, z fields (fields: {', '.join(sorted(names))})")
+    data, h, w, step, row = np.asarray(msg.data, np.uint8), msg.height, msg.width, msg.point_step, msg.row_step
+    if h and w and (step < 1 or row < w * step or data.size < (h - 1) * row + w * step):
+        raise FactError(f"PointCloud2 on {topic}: {data.size} bytes for {h}x{w} points (point_step {step}, "
+                        f"row_step {row})")  # fmt: skip
+    try:
+        dtype = cloud_dtype(msg.fields, step, bool(msg.is_bigendian))
+    except ValueError as e:
+        raise FactError(f"PointCloud2 on {topic}: bad fields: {e}") from None
+    grid = np.ndarray((h, w), dtype, buffer=data, strides=(row, step)) if h and w else np.zeros(0, dtype)
+    pts = grid.reshape(-1)
+    xyz = np.stack([_column(pts, c) for c in "xyz"], axis=1)
+    keep = np.isfinite(xyz).all(axis=1) & (xyz != 0).any(axis=1)
+    name = next((n for n in INTENSITY_FIELDS if n in names), None)
+    inten = None if name is None else np.nan_to_num(_column(pts, name)[keep], nan=0.0, posinf=0.0, neginf=0.0)
+    return Scan(np.ascontiguousarray(xyz[keep]), inten)
+
+
+def stamp_s(msg: Any) -> float:
+    """The header stamp of a message in seconds."""
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def interpolate_poses(times: np.ndarray, poses: np.ndarray, stamps: np.ndarray, source: str) -> np.ndarray:
+    """Poses at ``stamps``: linear in translation, slerp in rotation between the bracketing ``(times, poses)``.
+
+    A stamp more than STAMP_TOLERANCE_S outside the trajectory's span is refused, naming the scan and ``source``."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    times, first = np.unique(times, return_index=True)  # sorted, duplicates dropped
+    poses = poses[first]
+    off = np.maximum(times[0] - stamps, stamps - times[-1])
+    if (bad := np.flatnonzero(off > STAMP_TOLERANCE_S)).size:
+        k, t = int(bad[0]), float(stamps[bad[0]])
+        side = "before the start" if t < times[0] else "after the end"
+        raise FactError(f"{source}: scan {k} (stamp {t:.6f} s) is {off[k]:.3f} s {side} of the trajectory "
+                        f"({times[0]:.6f} .. {times[-1]:.6f} s)")  # fmt: skip
+    t = np.clip(stamps, times[0], times[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    if len(times) == 1:
+        out[:] = poses[0]
+        return out
+    out[:, :3, :3] = Slerp(times, Rotation.from_matrix(poses[:, :3, :3]))(t).as_matrix()
+    out[:, :3, 3] = np.stack([np.interp(t, times, poses[:, d, 3]) for d in range(3)], axis=1)
+    return out
+
+
+def odometry_pose(msg: Any) -> np.ndarray:
+    """T_world_body of a nav_msgs/Odometry message (pose.pose)."""
+    from scipy.spatial.transform import Rotation
+
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+    if not np.linalg.norm(quat) > 1e-9:
+        raise FactError("an odometry message has a zero quaternion")
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = Rotation.from_quat(quat / np.linalg.norm(quat)).as_matrix(), (p.x, p.y, p.z)
+    return T
+
+
+def _topic(topics: dict[str, Any], topic: str, msgtype: str, path: Path) -> str:
+    """The topic to read (the only one of ``msgtype`` when ``topic`` is empty), checked for its type."""
+    found = sorted(name for name, info in topics.items() if info.msgtype == msgtype)
+    listing = f"{msgtype} topics: {', '.join(found) or 'none'}"
+    if not topic and not found:
+        have = ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items())) or "none"
+        raise FactError(f"no {msgtype} topic in the bag (topics: {have})", path)
+    if not topic and len(found) > 1:
+        raise FactError(f"{len(found)} {listing}: choose one with --topic", path)
+    topic = topic or found[0]
+    if topic not in topics:
+        raise FactError(f"no topic {topic!r} in the bag ({listing})", path)
+    if topics[topic].msgtype != msgtype:
+        raise FactError(f"topic {topic} holds {topics[topic].msgtype}, not {msgtype}", path)
+    return topic
+
+
+def read_bag(path: Path, topic: str, odom_topic: str, select: Callable[[int], range]) -> dict[str, Any]:
+    """One pass over the bag: the clouds ``select(n)`` keeps of the n on ``topic`` (scans, header stamps) and,
+    if named, the odometry messages (stamps, T_world_body) of ``odom_topic``."""
+    require("rosbags", "rosbag")
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import Stores, get_typestore
+
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            topic = _topic(reader.topics, topic, POINTCLOUD2, path)
+            if odom_topic:
+                _topic(reader.topics, odom_topic, ODOMETRY, path)
+            n = reader.topics[topic].msgcount
+            out = {
+                "path": path,
+                "topic": topic,
+                "n": n,
+                "sel": select(n),
+                "scans": [],
+                "stamps": [],
+                "odom_t": [],
+                "odom_T": [],
+            }
+            keep, k = set(out["sel"]), 0
+            for con, _, raw in reader.messages([c for c in reader.connections if c.topic in (topic, odom_topic)]):
+                if con.topic == odom_topic:
+                    msg = reader.deserialize(raw, con.msgtype)
+                    out["odom_t"].append(stamp_s(msg))
+                    out["odom_T"].append(odometry_pose(msg))
+                    continue
+                if k in keep:
+                    msg = reader.deserialize(raw, con.msgtype)
+                    out["scans"].append(scan := decode_cloud(msg, topic))
+                    if not len(scan.points):
+                        raise FactError(f"cloud {k} on {topic} holds no valid points (skip it with --first/--last)")
+                    out["stamps"].append(stamp_s(msg))
+                k += 1
+    except (AnyReaderError, Reader1Error, Reader2Error, OSError, sqlite3.Error) as e:
+        raise FactError(f"unreadable bag: {str(e).splitlines()[0] if str(e) else type(e).__name__}", path) from None
+    if k != n:
+        raise FactError(f"the bag's index counts {n} messages on {topic}, but {k} were read", path)
+    return out
+
+
+def body_poses(
+    bag: dict[str, Any], poses: Path | None, pose_format: str, odom_topic: str
+) -> tuple[np.ndarray | None, str]:
+    """T_world_body of the kept scans and where they came from (None: to be estimated by odometry)."""
+    stamps, sel = np.asarray(bag["stamps"], dtype=np.float64), bag["sel"]
+    if poses is not None and odom_topic:
+        raise FactError("give --poses or --odom-topic, not both")
+    if poses is not None:
+        if pose_format == "tum":
+            return interpolate_poses(*read_tum(poses), stamps, str(poses)), str(poses)
+        if pose_format != "kitti":
+            raise FactError(f"unknown pose format {pose_format!r} (expected tum or kitti)")
+        T = read_kitti_poses(poses)
+        if len(T) == bag["n"] != len(sel):
+            return T[list(sel)], str(poses)
+        check_count(len(T), len(sel), poses)
+        return T, str(poses)
+    if odom_topic:
+        if not bag["odom_t"]:
+            raise FactError(f"odometry topic {odom_topic} holds no messages", bag["path"])
+        T = interpolate_poses(
+            np.array(bag["odom_t"]), np.stack(bag["odom_T"]), stamps, f"{bag['path']}: topic {odom_topic}"
+        )
+        return T, f"topic {odom_topic}"
+    return None, "odometry"
+
+
+def import_rosbag(
+    source: str | Path,
+    *,
+    topic: str = "",
+    poses: Path | None = None,
+    pose_format: str = "tum",
+    odom_topic: str = "",
+    extrinsic: Path | None = None,
+    sensor: str = "hdl32",
+    first: int = 0,
+    last: int | None = None,
+    step: int = 1,
+    odometry: Odometry | None = None,
+) -> Scene:
+    """Scene of the PointCloud2 messages first..last (inclusive) by step of a bag, in bag order, held in memory.
+
+    Scan poses are T_world_body @ ``extrinsic`` (T_body_lidar, default identity) with the body poses from
+    ``poses`` or ``odom_topic``; with neither, ``odometry(scans, sensor)`` estimates the lidar poses."""
+    path, model = bag_path(source), get_sensor(sensor)
+    bag = read_bag(path, topic, odom_topic, lambda n: frame_indices(n, first, last, step))
+    T_world_body, pose_source = body_poses(bag, poses, pose_format, odom_topic)
+    scans = bag["scans"]
+    if T_world_body is None:
+        if extrinsic is not None:
+            raise FactError("--extrinsic applies to the body poses of --poses or --odom-topic, not to odometry")
+        if odometry is None:
+            raise FactError("no poses: give --poses, --odom-topic or an odometry method", path)
+        est, edges = odometry(scans, model)
+    else:
+        T_body_lidar = np.eye(4) if extrinsic is None else read_transform(extrinsic)
+        est = T_world_body @ T_body_lidar
+        edges = odometry_edges(est)
+    meta = {"source": "rosbag", "bag": str(path), "topic": bag["topic"], "poses": pose_source,
+            "extrinsic": None if extrinsic is None else str(extrinsic), "first": first, "last": last, "step": step}  # fmt: skip
+    name = path.stem if path.is_file() else path.name
+    scene = Scene(scans, est, edges, model, None, name, np.asarray(bag["stamps"], dtype=np.float64), meta)
+    scene.validate()
+    return scene
+
+
+# The importer interface (fact.io.importers).
+NAME = "rosbag"
+SUMMARY = "ROS 1 .bag or ROS 2 bag (sqlite3, mcap): sensor_msgs/PointCloud2 scans, poses from a file or topic."
+SOURCE = "ROS 1 .bag file or ROS 2 bag folder"
+OPTIONS = (
+    Option("topic", str, "", "sensor_msgs/PointCloud2 topic (default: the only one in the bag)"),
+    Option("poses", Path | None, None, "body trajectory T_world_body (default: --odom-topic, else odometry)"),
+    Option("pose_format", str, "tum", "tum (interpolated at the cloud stamps) or kitti (one pose per kept scan)"),
+    Option("odom_topic", str, "", "nav_msgs/Odometry topic of the body poses, interpolated at the cloud stamps"),
+    Option("extrinsic", Path | None, None, "T_body_lidar, 4x4 or 3x4 text (default identity)"),
+    Option("sensor", str, "hdl32", "sensor preset: hdl32, hdl64 or os128"),
+    Option("first", int, 0, "first cloud index"),
+    Option("last", int | None, None, "last cloud index (inclusive)"),
+    Option("step", int, 1, "keep every step-th cloud"),
+    Option(
+        "odometry", str, "icp_p2l", "odometry when neither --poses nor --odom-topic is given: icp_p2l, gicp or kiss"
+    ),
+)
+
+
+def read_scene(source: Path, *, odometry: Odometry | None = None, **options: Any) -> Scene:
+    """import_rosbag with the command's option names; the odometry runs only without --poses and --odom-topic."""
+    return import_rosbag(source, odometry=odometry, **options)

@@ -1,0 +1,236 @@
+"""The scene model (scans, poses, pose graph, sensor) and its native folder.
+
+Native scene folder (round-trips exactly)::
+
+    SCENE/
+      scene.yaml      name, format version, sensor model, scan count, flags, loop edges, timestamps
+      scans/000000.bin ...  float32 x, y, z, intensity per point, in the scan's own sensor frame
+      poses.txt       estimated poses T_world_sensor, KITTI 3x4 text
+      poses_gt.txt    ground-truth poses, same form (optional)
+      graph.g2o       the pose graph: VERTEX_SE3:QUAT (estimated poses), EDGE_SE3:QUAT (T_i_j, information)
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+
+from fact.errors import FactError
+from fact.geometry import epsilon, relative
+from fact.io.g2o import G2OGraph, read_g2o, write_g2o
+from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
+from fact.io.pointbin import check_points, read_bin, write_bin
+from fact.sensors import SensorModel
+
+FORMAT_VERSION = "fact-scene/1"
+EdgeKind = Literal["odometry", "loop"]
+
+
+@dataclass
+class Scan:
+    """One lidar scan in its own sensor frame."""
+
+    points: np.ndarray  # (N,3) float32
+    intensity: np.ndarray | None = None  # (N,) float32
+
+
+@dataclass
+class Edge:
+    """A pose-graph edge: T_i_j maps the source scan j into the target scan i's frame."""
+
+    target: int
+    source: int
+    T: np.ndarray
+    kind: EdgeKind = "odometry"
+    information: np.ndarray = field(default_factory=lambda: np.eye(6))  # rotation-first
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.target, self.source)
+
+
+# Odometry for importers: scans and sensor -> (estimated poses, odometry edges with their information).
+Odometry = Callable[[Sequence[Scan], SensorModel], "tuple[np.ndarray, list[Edge]]"]
+
+
+@dataclass
+class Scene:
+    """Ordered scans, estimated poses, optional ground truth, the pose graph and the sensor model."""
+
+    scans: Sequence[Scan]
+    poses: np.ndarray  # (N,4,4) T_world_sensor, estimated
+    edges: list[Edge]
+    sensor: SensorModel
+    gt_poses: np.ndarray | None = None
+    name: str = "scene"
+    timestamps: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+    constraints: dict = field(default_factory=dict, init=False, repr=False, compare=False)  # fact.mapping.degeneracy
+
+    def __len__(self) -> int:
+        return len(self.scans)
+
+    def validate(self) -> None:
+        """Check sizes and edge indices; raises FactError."""
+        n = len(self.scans)
+        if self.poses.shape != (n, 4, 4):
+            raise FactError(f"{len(self.poses)} poses for {n} scans")
+        if self.gt_poses is not None and self.gt_poses.shape != (n, 4, 4):
+            raise FactError(f"{len(self.gt_poses)} ground-truth poses for {n} scans")
+        if self.timestamps is not None and len(self.timestamps) != n:
+            raise FactError(f"{len(self.timestamps)} timestamps for {n} scans")
+        for e in self.edges:
+            if not (0 <= e.target < n and 0 <= e.source < n) or e.target == e.source:
+                raise FactError(f"edge ({e.target}, {e.source}) does not join two scans of {n}")
+
+    def gt_relative(self, edge: Edge) -> np.ndarray:
+        """Ground-truth T_i_j of an edge (needs ground truth)."""
+        if self.gt_poses is None:
+            raise FactError("scene has no ground-truth poses")
+        return relative(self.gt_poses[edge.target], self.gt_poses[edge.source])
+
+    def true_epsilon(self, edge: Edge, T_est: np.ndarray | None = None) -> float:
+        """Point transformation error of an edge's estimate (default its T) over the source scan's points."""
+        return epsilon(self.scans[edge.source].points, self.gt_relative(edge), edge.T if T_est is None else T_est)
+
+
+def odometry_edges(poses: np.ndarray) -> list[Edge]:
+    """Edges (i, i+1) between consecutive scans, with T taken from the poses."""
+    return [Edge(i, i + 1, relative(poses[i], poses[i + 1]), "odometry") for i in range(len(poses) - 1)]
+
+
+class ScanFiles(Sequence):
+    """Scans read from files on access by ``reader(path) -> Scan``, with a small cache."""
+
+    def __init__(self, files: Sequence[str | Path], reader: Callable[[Path], Scan], cache: int = 64):
+        self.files = [Path(f) for f in files]
+        self._get = lru_cache(maxsize=cache)(lambda i: reader(self.files[i]))
+
+    def __len__(self) -> int:
+        return len(self.files)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        if i < 0:
+            i += len(self)
+        if not 0 <= i < len(self):
+            raise IndexError(i)
+        return self._get(i)
+
+
+def folder_scans(files: list[Path], has_intensity: bool) -> ScanFiles:
+    """The .bin scans of a scene folder (intensity dropped when the scene has none)."""
+
+    def read(path: Path) -> Scan:
+        pts, inten = read_bin(path)
+        return Scan(pts, inten if has_intensity else None)
+
+    return ScanFiles(files, read)
+
+
+@contextmanager
+def atomic_dir(out: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling folder that replaces ``out`` only if the block succeeds."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.with_name(f".{out.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+
+
+def _write_contents(scene: Scene, root: Path) -> None:
+    (root / "scans").mkdir()
+    has_intensity = any(s.intensity is not None for s in scene.scans)
+    for i, scan in enumerate(scene.scans):
+        check_points(scan.points, f"scan {i}")
+        write_bin(root / "scans" / f"{i:06d}.bin", scan.points, scan.intensity)
+    write_kitti_poses(root / "poses.txt", scene.poses)
+    if scene.gt_poses is not None:
+        write_kitti_poses(root / "poses_gt.txt", scene.gt_poses)
+    vertices = {i: scene.poses[i] for i in range(len(scene))}
+    write_g2o(root / "graph.g2o", G2OGraph(vertices, [(e.target, e.source, e.T, e.information) for e in scene.edges]))
+    meta = {
+        "format": FORMAT_VERSION,
+        "name": scene.name,
+        "n_scans": len(scene),
+        "intensity": has_intensity,
+        "ground_truth": scene.gt_poses is not None,
+        "sensor": scene.sensor.to_dict(),
+        "loop_edges": [[e.target, e.source] for e in scene.edges if e.kind == "loop"],
+        "timestamps": None if scene.timestamps is None else [float(t) for t in scene.timestamps],
+        "meta": scene.meta,
+    }
+    (root / "scene.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+def save_scene(scene: Scene, out: str | Path) -> Path:
+    """Write a scene folder atomically (a failed write leaves no folder behind)."""
+    scene.validate()
+    with atomic_dir(out) as tmp:
+        _write_contents(scene, tmp)
+    return Path(out)
+
+
+def load_scene(root: str | Path) -> Scene:
+    """Read a native scene folder; scans are read lazily."""
+    root = Path(root)
+    meta_path = root / "scene.yaml"
+    if not meta_path.is_file():
+        raise FactError("not a scene folder (no scene.yaml)", root)
+    try:
+        meta = yaml.safe_load(meta_path.read_text())
+    except yaml.YAMLError as exc:
+        raise FactError(f"unreadable YAML: {exc}".splitlines()[0], meta_path) from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_VERSION:
+        raise FactError(f"unknown scene format (expected {FORMAT_VERSION})", meta_path)
+    n = int(meta["n_scans"])
+    files = [root / "scans" / f"{i:06d}.bin" for i in range(n)]
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        raise FactError(f"{len(missing)} of {n} scan files missing, first {missing[0].name}", root / "scans")
+    poses = read_kitti_poses(root / "poses.txt")
+    if len(poses) != n:
+        raise FactError(f"{len(poses)} poses for {n} scans", root / "poses.txt")
+    gt = None
+    if meta.get("ground_truth"):
+        gt = read_kitti_poses(root / "poses_gt.txt")
+        if len(gt) != n:
+            raise FactError(f"{len(gt)} poses for {n} scans", root / "poses_gt.txt")
+    graph = read_g2o(root / "graph.g2o")
+    loops = {tuple(p) for p in meta.get("loop_edges") or []}
+    edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
+    ts = meta.get("timestamps")
+    scene = Scene(
+        scans=folder_scans(files, bool(meta.get("intensity"))),
+        poses=poses,
+        edges=edges,
+        sensor=SensorModel.from_dict(meta["sensor"]),
+        gt_poses=gt,
+        name=meta.get("name", root.name),
+        timestamps=None if ts is None else np.asarray(ts, dtype=np.float64),
+        meta=meta.get("meta") or {},
+    )
+    scene.validate()
+    return scene

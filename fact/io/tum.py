@@ -1,0 +1,45 @@
+"""TUM trajectory text: one pose per line, ``t tx ty tz qx qy qz qw`` (T_world_frame, quaternion x y z w)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.geometry import from_quat, to_quat
+from fact.io.g2o import _floats
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a TUM file into timestamps (N,) and poses (N,4,4), both float64."""
+    path = Path(path)
+    if not path.is_file():
+        raise FactError("poses file not found", path)
+    stamps, poses = [], []
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        fields = line.split()
+        if not fields or fields[0].startswith("#"):
+            continue
+        if len(fields) != 8:
+            raise FactError(f"expected 8 values (t tx ty tz qx qy qz qw), found {len(fields)}", path, n)
+        v = _floats(fields, path, n)
+        norm = np.linalg.norm(v[4:8])
+        if norm < 1e-9:
+            raise FactError("quaternion has zero length", path, n)
+        stamps.append(v[0])
+        poses.append(from_quat(v[1:4], v[4:8] / norm))
+    if not poses:
+        raise FactError("poses file holds no poses", path)
+    return np.asarray(stamps, dtype=np.float64), np.stack(poses)
+
+
+def write_tum(path: str | Path, timestamps: np.ndarray, poses: np.ndarray) -> None:
+    """Write timestamps and (N,4,4) poses as TUM text with full float64 precision."""
+    if len(timestamps) != len(poses):
+        raise ValueError(f"{len(timestamps)} timestamps for {len(poses)} poses")
+    lines = []
+    for t, T in zip(timestamps, poses, strict=True):
+        trans, q = to_quat(T)
+        lines.append(" ".join(repr(float(v)) for v in (t, *trans, *q)))
+    Path(path).write_text("\n".join(lines) + "\n")

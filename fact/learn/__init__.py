@@ -1,0 +1,1 @@
+"""The classifier: network, losses, feature shards, dataset builds, training, trees, weights files."""

@@ -1,0 +1,293 @@
+"""`fact dataset build`: simulated scenes -> registered pairs -> features, into resumable shards.
+
+Two tasks share one builder:
+- ``pcr``: the five epsilon classes. Each pair gives an 'odometry' item (the registration a mapping
+  pipeline really makes: chained odometry from a constant-velocity guess with a coarse stage, the scene's
+  method alternating between point-to-plane ICP and GICP; pairs several scans apart are registered from
+  the chained guess; labelled by the epsilon reached, sliding failures on degenerate stretches included)
+  and a 'perturbed' item (ground truth perturbed so that epsilon hits a value drawn uniformly inside a
+  class drawn uniformly; half of them slide along the direction of travel, the rest about a random axis
+  and direction), so that the model judges alignment, not one registration's error pattern, and every
+  class gets a fair share.
+- ``synthetic``: the CorAl-style ten classes (theta, e_d) = (0.01 k, 0.1 k), random sign and direction.
+
+Scenes are generated from a seed: world style and sensor cycle over the lists given, so all styles and
+both sensors appear. Items are keyed ``scene:target-source:source``; a restarted build skips done keys.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from fact.errors import FactError
+from fact.geometry import (
+    SYNTHETIC_LEVELS,
+    eps_in_class,
+    epsilon,
+    pcr_class,
+    perturbation_for_epsilon,
+    relative,
+    synthetic_perturbation,
+)
+from fact.learn.shards import Sample, ShardMeta, ShardWriter, config_hash, read_meta
+from fact.sensors import SENSORS
+from fact.sim.worlds import STYLES
+
+DEFAULT_SENSORS = ("hdl32", "hdl64")  # the sensors of a build that names none
+BUILD_SENSORS = tuple(SENSORS)  # any preset (also os128, the Ouster OS1-128)
+ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
+SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
+# Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.
+WORLD_PRESETS = {
+    "alley": ("urban", {"road_half_width_m": 3.0, "lane_offset_m": 0.8, "sidewalk_m": 1.2, "block_m": (25.0, 45.0),
+                        "building_height_m": (4.0, 14.0), "gap_prob": 0.15, "car_density": 0.4,
+                        "pole_spacing_m": 12.0, "tree_street_prob": 0.5}),  # narrow streets: most points within 6 m
+    "facade": ("urban", {"facade_relief": 0.8}),  # city blocks whose facades have piers, spandrels and windows
+    "houses": ("suburban", {"facade_relief": 0.8}),  # the same for suburban houses
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """What a dataset build makes; the feature settings enter the shards' config hash."""
+
+    task: str = "pcr"
+    n_scenes: int = 40
+    scans_per_scene: int = 24
+    gaps: tuple[int, ...] = (1, 2, 3)
+    styles: tuple[str, ...] = STYLES
+    sensors: tuple[str, ...] = DEFAULT_SENSORS
+    seed: int = 0
+    perturbed_per_pair: int = 1  # perturbed items per pair (pcr): more of them evens out the classes
+    spacing_m: tuple[float, float] = (1.5, 4.5)  # range of metres between consecutive scans (KITTI's: ~0.5-1.4)
+    n_samples: int = 1024
+    sinkhorn_max_points: int | None = (
+        64  # Sinkhorn cap per side: ~1.8x faster pairs; its effect on the values: docs/MODEL_CARD.md
+    )
+    max_points: int | None = None  # points kept per cloud (fact.features.pair.align_pair); None: all
+    lidar_variation: bool = False  # per scene: range noise 1-3.5 cm, a per-beam range bias, more dropped returns
+    workers: int = 2
+
+    def feature_settings(self) -> dict:
+        s = {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
+        return s if self.max_points is None else {**s, "max_points": self.max_points}  # older builds' hash kept
+
+
+def scene_recipe(cfg: BuildConfig, k: int):
+    """The k-th generated scene: style and sensor cycle, spacing and speed vary with the seed."""
+    from fact.sensors import get_sensor
+    from fact.sim.recipe import Recipe
+
+    rng = np.random.default_rng([cfg.seed, k])
+    style = cfg.styles[k % len(cfg.styles)]
+    sensor = cfg.sensors[(k // len(cfg.styles)) % len(cfg.sensors)]
+    rate = get_sensor(sensor).rate_hz
+    speed = float(rng.uniform(6.0, 14.0))
+    spacing = float(rng.uniform(*cfg.spacing_m))  # metres between consecutive scans
+    every = max(1, int(round(spacing * rate / speed)))
+    need = (cfg.scans_per_scene - 1) * every * speed / rate * 1.1
+    world_style, params = WORLD_PRESETS.get(style, (style, {}))
+    recipe = {
+        "name": f"{cfg.task}-{cfg.seed}-{k:03d}-{style}-{sensor}",
+        "seed": int(rng.integers(1 << 30)),
+        "sensor": sensor,
+        "world": {"style": world_style, "seed": int(rng.integers(1 << 30)), "length_m": need + 150.0,
+                  "params": params},
+        "drive": {"speed_mps": speed, "n_scans": cfg.scans_per_scene, "scan_every": every, "start_m": 20.0},
+        "registration": {"loop_radius_m": 0},
+    }  # fmt: skip
+    if cfg.lidar_variation:  # drawn after the rest: the scene's other choices are those of a build without it
+        recipe["lidar"] = {"range_noise_m": float(rng.uniform(0.01, 0.035)),
+                           "beam_range_bias_m": float(rng.uniform(0.0, 0.02)),
+                           "random_drop": float(rng.uniform(0.03, 0.15))}  # fmt: skip
+    return Recipe.model_validate(recipe)
+
+
+# Worker state: the current scene's scans, handed to each (spawned) worker once per scene.
+_SCENE: dict = {}
+
+
+def _init_worker(state: dict) -> None:
+    _SCENE.clear()
+    _SCENE.update(state)
+
+
+def _item(args: tuple) -> Sample | None:
+    """Estimate, label and featurise one item (runs in a worker)."""
+    import torch
+
+    from fact.features.pair import extract_pair_features
+    from fact.mapping.odometry import ODOMETRY_DEFAULTS
+    from fact.mapping.registration import crop_range, register
+
+    torch.set_num_threads(1)
+    key, i, j, source, seed = args
+    cfg: BuildConfig = _SCENE["cfg"]
+    scans, gt, sensor, odo = _SCENE["scans"], _SCENE["gt"], _SCENE["sensor"], _SCENE["odometry"]
+    rng = np.random.default_rng(seed)
+    T_true = relative(gt[i], gt[j])
+    src, tgt = scans[j].points, scans[i].points
+    if source == "odometry":
+        T_est = relative(odo[i], odo[j])  # the chained estimate, re-registered when the scans are not adjacent
+        if j - i > 1:
+            T_est = register(crop_range(src, sensor), crop_range(tgt, sensor), T_est, _SCENE["method"],
+                             **ODOMETRY_DEFAULTS.get(_SCENE["method"], {})).T  # fmt: skip
+    elif source == "perturbed":
+        slide = T_true[:3, :3].T @ T_true[:3, 3] if rng.uniform() < SLIDE_SHARE else None
+        if slide is not None and np.linalg.norm(slide) < 0.1:
+            slide = None  # no travel to slide along
+        T_est = T_true @ perturbation_for_epsilon(src, eps_in_class(int(rng.integers(5)), rng), rng, slide)
+    else:
+        level = int(rng.integers(len(SYNTHETIC_LEVELS)))
+        T_est = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)
+    eps = epsilon(src, T_true, T_est)
+    label = level if source == "synthetic" else int(pcr_class(eps))
+    try:
+        f = extract_pair_features(tgt, src, T_est, sensor, n_samples=cfg.n_samples, seed=rng,
+                                  sinkhorn_max_points=cfg.sinkhorn_max_points, max_points=cfg.max_points, workers=1)  # fmt: skip
+    except FactError:  # a pair without co-visible points yields no sample
+        return None
+    return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
+
+
+def _odometry(scans, sensor, method: str, start: np.ndarray) -> np.ndarray:
+    from fact.mapping.odometry import estimate_odometry
+
+    return estimate_odometry(scans, sensor, method, start_pose=start, progress=False)[0]
+
+
+def item_seed(key: str, seed: int) -> int:
+    """A seed of its own for every item key (stable across runs and machines).
+
+    Shards built before commit 9eda7ca (2026-12-15; pcr_v2, pcr_v3) used the byte sum of the key, under which
+    about half of a scene's items shared a seed with another (e.g. pairs 1-12 and 2-11) and drew the same
+    perturbation.
+    """
+    return int.from_bytes(hashlib.sha256(f"{seed}:{key}".encode()).digest()[:8], "little")
+
+
+def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
+    """(key, target, source, kind, seed) of every item of one scene."""
+    if cfg.task == "pcr":  # (kind, key suffix): the first perturbed item keeps the plain key
+        kinds = [("odometry", "odometry")] + [
+            ("perturbed", f"perturbed{n or ''}") for n in range(cfg.perturbed_per_pair)
+        ]
+    else:
+        kinds = [("synthetic", "synthetic")]
+    items = []
+    for gap in cfg.gaps:
+        for i in range(n_scans - gap):
+            for kind, suffix in kinds:
+                key = f"{scene_id}:{i}-{i + gap}:{suffix}"
+                items.append((key, i, i + gap, kind, item_seed(key, cfg.seed)))
+    return items
+
+
+# Build options that decide what the k-th scene is: a resumed build must keep them (more scenes, gaps or
+# perturbed items per pair extend a build; the feature settings are checked by the shards' config hash).
+SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m", "lidar_variation")
+
+
+def check_resume(cfg: BuildConfig, out: str | Path) -> None:
+    """Refuse to resume a folder built with other scene options (its scenes would differ under the same names)."""
+    if not (Path(out) / "meta.json").exists():
+        return
+    old = read_meta(out).extra.get("build")
+    if old is None:
+        return
+    plain = lambda c: json.loads(json.dumps(c.__dict__))  # noqa: E731  tuples as the stored lists
+    new, default = plain(cfg), plain(BuildConfig())
+    differ = [k for k in SCENE_OPTIONS if old.get(k, default[k]) != new[k]]
+    if differ:
+        was = ", ".join(f"{k} {old.get(k, default[k])} (now {new[k]})" for k in differ)
+        raise FactError(
+            f"this folder was built with {was}; resume with the same options or build into a new folder", out
+        )
+
+
+def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> dict:
+    """Build (or resume) a shard folder; returns the class histogram of everything written so far."""
+    from fact.features.local import FEATURE_NAMES
+    from fact.sensors import get_sensor
+    from fact.sim.simulate import simulate_scans
+
+    check_resume(cfg, out)
+    meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
+                     extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
+    # Spawned, not forked: a child forked from a process that has run OpenMP (small_gicp, torch) can hang.
+    ctx = mp.get_context("spawn")
+    with ShardWriter(out, meta) as writer:
+        for k in tqdm(range(cfg.n_scenes), desc="scenes", unit="scene", disable=not progress):
+            rec = scene_recipe(cfg, k)
+            items = [it for it in scene_items(cfg, rec.name, cfg.scans_per_scene) if it[0] not in writer]
+            if not items:
+                continue
+            scene = simulate_scans(rec, progress=False)
+            sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
+            odo = None
+            if cfg.task == "pcr":
+                with _pool(1, ctx) as ex:
+                    odo = ex.submit(_odometry, list(scene.scans), sensor, method, scene.gt_poses[0]).result()
+            state = dict(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
+                         odometry=odo, method=method)  # fmt: skip
+            with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state,)) as ex:
+                bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
+                for it, sample in zip(items, ex.map(_item, items, chunksize=2)):
+                    if sample is None:
+                        writer.skip(it[0])
+                    else:
+                        writer.append(sample)
+                    bar.update()
+                bar.close()
+            writer.flush()
+    return class_histogram(out)
+
+
+@contextmanager
+def _pool(workers: int, ctx, **kw) -> Iterator[ProcessPoolExecutor]:
+    """Worker processes that fail the build when one dies (multiprocessing.Pool waits forever); queued work is
+    dropped on the way out, and what was written stays for a resumed build."""
+    ex = ProcessPoolExecutor(workers, mp_context=ctx, **kw)
+    try:
+        yield ex
+    except BrokenProcessPool:
+        raise FactError("a dataset worker died (a crash, or the memory limit); run the same command again to "
+                        "resume from the written shards") from None  # fmt: skip
+    finally:
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def class_histogram(root: str | Path) -> dict:
+    """Counts per class and per source over a shard folder."""
+    from fact.learn.shards import load_shard, read_meta, shard_files
+
+    n = read_meta(root).n_classes
+    counts = np.zeros(n, np.int64)
+    by_source: dict[str, np.ndarray] = {}
+    for path in shard_files(root):
+        z = load_shard(path)
+        counts += np.bincount(z["label"], minlength=n)
+        for s in np.unique(z["source"]):
+            m = z["source"] == s
+            by_source[str(s)] = by_source.get(str(s), np.zeros(n, np.int64)) + np.bincount(z["label"][m], minlength=n)
+    return {"total": counts.tolist(), **{k: v.tolist() for k, v in by_source.items()}}
+
+
+def styles_sensors(values: str, default: tuple[str, ...], allowed: tuple[str, ...] | None = None) -> tuple[str, ...]:
+    """A comma list from the CLI, or the default; names outside ``allowed`` are refused."""
+    chosen = tuple(v for v in values.split(",") if v) or default
+    unknown = [v for v in chosen if allowed is not None and v not in allowed]
+    if unknown:
+        raise FactError(f"unknown {', '.join(unknown)}; choose from {', '.join(allowed)}")
+    return chosen

@@ -1,0 +1,42 @@
+"""A loaded model's class probabilities of network inputs: the network alone, and what the product reports."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from fact.features.pairstats import pair_statistics
+from fact.learn.model import denormals_flushed
+from fact.learn.trees import combine
+from fact.learn.weights import LoadedModel, with_prior
+
+TTA_DRAWS = 4  # random point subsets averaged when the network takes fewer points than extracted
+
+
+@torch.no_grad()
+def network_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(n, n_classes) the network's own softmax (no prior, no trees): coords (n, 2m, 3), features (n, 2m, 8).
+
+    The mean over TTA_DRAWS random point subsets (seeded) when the network takes fewer points than given.
+    """
+    coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
+    n_all, n = coords.shape[1], loaded.config.npoints
+    with denormals_flushed():
+        if n >= n_all:
+            return torch.softmax(loaded.model(coords, x), -1).numpy()
+        gen = torch.Generator().manual_seed(seed)
+        probs = 0
+        for _ in range(TTA_DRAWS):
+            idx = torch.randperm(n_all, generator=gen)[:n]
+            probs = probs + torch.softmax(loaded.model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
+    return probs.numpy()
+
+
+def class_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(n, n_classes) the model's verdict: the network pooled with its statistics trees where it has them
+    (fact.learn.trees.combine), under its class prior (with_prior). Every prediction goes through here."""
+    probs = network_probabilities(loaded, coords, features, seed)
+    if loaded.trees is not None:
+        stats = loaded.trees.log_probabilities(pair_statistics(features))
+        probs = combine(probs, stats, loaded.trees.weight).astype(np.float32)
+    return with_prior(probs, loaded.class_prior)

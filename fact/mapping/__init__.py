@@ -1,0 +1,1 @@
+"""Registration, odometry, pose graphs, degeneracy and trajectory errors."""

@@ -1,0 +1,255 @@
+"""The ROS bag importer on real bags written with rosbags' writers (ROS 1, ROS 2 sqlite3 and mcap)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbag_fixture import LAYOUT, T0_NS, body_pose, cloud_msg, drive_messages, make_drive, seconds, write_bag
+
+from fact.errors import FactError
+from fact.geometry import from_xyz_rpy
+from fact.io.kitti_poses import write_kitti_poses
+from fact.io.rosbag import decode_cloud, import_rosbag, interpolate_poses, read_scene
+from fact.io.tum import write_tum
+
+DRIVE = make_drive()
+STAMPS = np.array([seconds(ns) for ns in DRIVE.stamps_ns])
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory) -> dict[str, Path]:
+    """The drive as a ROS 1 bag, ROS 2 sqlite3 and mcap bags, plus a TUM trajectory of the body."""
+    root = tmp_path_factory.mktemp("bags")
+    out = {kind: write_bag(root / name, kind, lambda s: drive_messages(s, DRIVE))
+           for kind, name in (("ros1", "drive.bag"), ("sqlite3", "drive2"), ("mcap", "drive_mcap"))}  # fmt: skip
+    out["tum"] = root / "body.tum"
+    write_tum(out["tum"], STAMPS, DRIVE.body)
+    return out
+
+
+def assert_drive(scene, idx=range(len(DRIVE.points)), body=DRIVE.body):
+    """The scene holds the drive's clouds idx (points, intensity, stamps) at the given body poses."""
+    assert len(scene) == len(idx)
+    for scan, k in zip(scene.scans, idx, strict=True):
+        assert scan.points.dtype == np.float32 and np.array_equal(scan.points, DRIVE.points[k])
+        assert np.array_equal(scan.intensity, DRIVE.intensity[k])
+    np.testing.assert_allclose(scene.timestamps, STAMPS[list(idx)], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(scene.poses, body[list(idx)], atol=1e-9)
+    assert [(e.target, e.source) for e in scene.edges] == [(i, i + 1) for i in range(len(idx) - 1)]
+    assert scene.gt_poses is None
+
+
+def test_ros1_bag_with_tum_poses_decodes_padded_reordered_clouds(bags):
+    scene = import_rosbag(bags["ros1"], poses=bags["tum"])
+    assert LAYOUT.names[:2] == ("intensity", "z") and LAYOUT.itemsize == 36  # reordered, padded
+    assert sum(r.size for r in DRIVE.raw) - sum(len(p) for p in DRIVE.points) == 6 * len(DRIVE.raw)  # 6 dropped each
+    assert_drive(scene)
+    assert scene.name == "drive"
+    assert scene.meta["source"] == "rosbag" and scene.meta["topic"] == "/points"
+    assert scene.meta["bag"] == str(bags["ros1"]) and scene.meta["poses"] == str(bags["tum"])
+
+
+@pytest.mark.parametrize("kind", ["sqlite3", "mcap"])
+def test_ros2_bag_gives_the_scene_of_the_ros1_bag(bags, kind):
+    one, two = import_rosbag(bags["ros1"], poses=bags["tum"]), import_rosbag(bags[kind], poses=bags["tum"])
+    assert_drive(two)
+    for a, b in zip(one.scans, two.scans, strict=True):
+        assert np.array_equal(a.points, b.points) and np.array_equal(a.intensity, b.intensity)
+    assert np.array_equal(one.poses, two.poses) and np.array_equal(one.timestamps, two.timestamps)
+
+
+def test_ros2_storage_file_reads_its_folder(bags):
+    for kind, suffix in (("sqlite3", ".db3"), ("mcap", ".mcap")):
+        (file,) = bags[kind].glob(f"*{suffix}")
+        scene = import_rosbag(file, odom_topic="/odom")
+        assert scene.meta["bag"] == str(bags[kind])
+        assert_drive(scene)
+
+
+def test_poses_interpolated_midway_between_trajectory_poses(bags, tmp_path):
+    times = np.concatenate([STAMPS - 0.05, [STAMPS[-1] + 0.05]])  # every cloud stamp half-way between two poses
+    write_tum(tmp_path / "mid.tum", times, np.stack([body_pose(t) for t in times]))
+    assert_drive(import_rosbag(bags["ros1"], poses=tmp_path / "mid.tum"))
+
+
+def test_interpolation_against_hand_computed_values():
+    # Identity at t=10, (2, 0, 0) turned 90 deg about z at t=11: at t=10.5 half of both, at t=10.25 a quarter.
+    poses = np.stack([np.eye(4), from_xyz_rpy(2, 0, 0, 0, 0, np.pi / 2)])
+    got = interpolate_poses(np.array([10.0, 11.0]), poses, np.array([10.5, 10.25, 11.0005]), "traj")
+    c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
+    np.testing.assert_allclose(got[0], [[c, -s, 0, 1], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], atol=1e-12)
+    c, s = np.cos(np.pi / 8), np.sin(np.pi / 8)
+    np.testing.assert_allclose(got[1], [[c, -s, 0, 0.5], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], atol=1e-12)
+    np.testing.assert_allclose(got[2], poses[1], atol=1e-12)  # within the 1 ms tolerance: the end pose
+    with pytest.raises(FactError, match=r"traj: scan 1 \(stamp 11\.002000 s\) is 0\.002 s after the end"):
+        interpolate_poses(np.array([10.0, 11.0]), poses, np.array([10.5, 11.002]), "traj")
+
+
+def test_odometry_topic_poses(bags):
+    scene = import_rosbag(bags["sqlite3"], odom_topic="/odom")
+    assert_drive(scene)
+    assert scene.meta["poses"] == "topic /odom"
+
+
+def test_extrinsic_applied_to_body_poses(bags, tmp_path):
+    T_body_lidar = from_xyz_rpy(0.3, -0.1, 1.2, 0.02, -0.01, 1.5)
+    np.savetxt(tmp_path / "extrinsic.txt", T_body_lidar[:3])  # 3x4
+    scene = import_rosbag(bags["ros1"], poses=bags["tum"], extrinsic=tmp_path / "extrinsic.txt")
+    assert_drive(scene, body=DRIVE.body @ T_body_lidar)
+    odo = import_rosbag(bags["mcap"], odom_topic="/odom", extrinsic=tmp_path / "extrinsic.txt")
+    np.testing.assert_allclose(odo.poses, scene.poses, atol=1e-9)
+
+
+def test_selection_first_last_step(bags):
+    assert_drive(import_rosbag(bags["ros1"], poses=bags["tum"], first=1, last=4, step=2), idx=[1, 3])
+    assert_drive(import_rosbag(bags["mcap"], odom_topic="/odom", first=2), idx=range(2, 6))
+    with pytest.raises(FactError, match="keeps 1 of 6 scans"):
+        import_rosbag(bags["ros1"], poses=bags["tum"], first=5)
+    with pytest.raises(FactError, match="bad frame selection"):
+        import_rosbag(bags["ros1"], poses=bags["tum"], step=0)
+
+
+def test_kitti_poses_one_per_kept_scan(bags, tmp_path):
+    write_kitti_poses(tmp_path / "kept.txt", DRIVE.body[[0, 2, 4]])
+    assert_drive(import_rosbag(bags["ros1"], poses=tmp_path / "kept.txt", pose_format="kitti", step=2), [0, 2, 4])
+    write_kitti_poses(tmp_path / "all.txt", DRIVE.body)  # one per cloud of the topic: the kept ones are used
+    assert_drive(import_rosbag(bags["ros1"], poses=tmp_path / "all.txt", pose_format="kitti", step=2), [0, 2, 4])
+    write_kitti_poses(tmp_path / "short.txt", DRIVE.body[:4])
+    with pytest.raises(FactError, match="short.txt: 4 poses for 6 scans"):
+        import_rosbag(bags["ros1"], poses=tmp_path / "short.txt", pose_format="kitti")
+    with pytest.raises(FactError, match="unknown pose format 'g2o'"):
+        import_rosbag(bags["ros1"], poses=tmp_path / "short.txt", pose_format="g2o")
+
+
+def test_odometry_runs_only_without_poses(bags, tmp_path):
+    calls = []
+
+    def odometry(scans, sensor):
+        calls.append((len(scans), sensor.name))
+        return np.tile(np.eye(4), (len(scans), 1, 1)), []
+
+    scene = read_scene(bags["ros1"], odometry=odometry, sensor="os128", topic="", first=0, last=None, step=1)
+    assert calls == [(6, "os128")] and scene.meta["poses"] == "odometry" and scene.edges == []
+    read_scene(bags["ros1"], odometry=odometry, poses=bags["tum"])
+    assert len(calls) == 1
+    with pytest.raises(FactError, match="no poses: give --poses, --odom-topic or an odometry method"):
+        read_scene(bags["ros1"], odometry=None)
+    np.savetxt(tmp_path / "ext.txt", np.eye(4))
+    with pytest.raises(FactError, match="--extrinsic applies to the body poses"):
+        read_scene(bags["ros1"], odometry=odometry, extrinsic=tmp_path / "ext.txt")
+    with pytest.raises(FactError, match="give --poses or --odom-topic, not both"):
+        read_scene(bags["ros1"], poses=bags["tum"], odom_topic="/odom")
+
+
+def test_topic_errors(bags):
+    with pytest.raises(
+        FactError, match=r"no topic '/lidar' in the bag \(sensor_msgs/msg/PointCloud2 topics: /points\)"
+    ):
+        import_rosbag(bags["ros1"], topic="/lidar", poses=bags["tum"])
+    with pytest.raises(FactError, match="topic /odom holds nav_msgs/msg/Odometry, not sensor_msgs/msg/PointCloud2"):
+        import_rosbag(bags["sqlite3"], topic="/odom", poses=bags["tum"])
+    with pytest.raises(FactError, match="topic /points holds sensor_msgs/msg/PointCloud2, not nav_msgs/msg/Odometry"):
+        import_rosbag(bags["mcap"], odom_topic="/points")
+
+
+def cloud(store_name: str, fields, rec, bigendian=False):
+    from rosbags.typesys import Stores, get_typestore
+
+    return cloud_msg(get_typestore(getattr(Stores, store_name)), T0_NS, rec, fields, bigendian)
+
+
+def test_decode_big_endian_float64_and_integer_intensity():
+    dt = np.dtype({"names": ["reflectivity", "x", "y", "z"], "formats": [">u2", ">f8", ">f8", ">f8"],
+                   "offsets": [0, 8, 16, 24], "itemsize": 32})  # fmt: skip
+    rec = np.zeros((1, 4), dt)
+    rec["x"], rec["y"], rec["z"], rec["reflectivity"] = [1, 0, np.nan, -4.5], [2, 0, 1, 5], [3, 0, 1, 6], [7, 8, 9, 300]
+    msg = cloud("ROS2_HUMBLE", [("reflectivity", 0, 4), ("x", 8, 8), ("y", 16, 8), ("z", 24, 8)], rec, True)
+    scan = decode_cloud(msg, "/os")
+    assert np.array_equal(scan.points, np.array([[1, 2, 3], [-4.5, 5, 6]], np.float32))
+    assert scan.intensity.dtype == np.float32 and np.array_equal(scan.intensity, [7, 300])
+
+
+def test_decode_without_intensity_and_without_xyz():
+    rec = np.zeros((3, 1), np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4")]))
+    rec["x"] = [[1], [2], [3]]
+    scan = decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("z", 8, 7)], rec), "/p")
+    assert scan.intensity is None and np.array_equal(scan.points[:, 0], [1, 2, 3])
+    with pytest.raises(FactError, match="PointCloud2 on /p has no x, y, z fields"):
+        decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("range", 8, 7)], rec), "/p")
+    with pytest.raises(FactError, match="unknown datatype 9"):
+        decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("z", 8, 9)], rec), "/p")
+
+
+def test_source_errors(tmp_path):
+    with pytest.raises(FactError, match="bag not found"):
+        import_rosbag(tmp_path / "none.bag")
+    with pytest.raises(FactError, match="not a ROS 2 bag folder"):
+        import_rosbag(tmp_path)
+    (tmp_path / "junk.bag").write_text("not a bag\n")
+    with pytest.raises(FactError, match="junk.bag: unreadable bag: "):
+        import_rosbag(tmp_path / "junk.bag")
+
+
+# The command line, end to end.
+
+
+def run(argv: list[str]) -> int:
+    from fact.cli import app
+    from fact.cliutil import run_app
+
+    return run_app(app, "fact", ["import", "rosbag", *argv])
+
+
+def test_cli_round_trip(bags, tmp_path):
+    from fact.io.scene import load_scene
+
+    out = tmp_path / "scene"
+    assert run([str(bags["mcap"]), "--out", str(out), "--poses", str(bags["tum"]), "--step", "2"]) == 0
+    scene = load_scene(out)
+    assert_drive(scene, idx=[0, 2, 4])
+    assert scene.meta["source"] == "rosbag" and scene.name == "drive_mcap"
+
+
+def test_cli_odom_topic(bags, tmp_path):
+    from fact.io.scene import load_scene
+
+    assert run([str(bags["ros1"]), "--out", str(tmp_path / "s"), "--odom-topic", "/odom", "--last", "2"]) == 0
+    assert_drive(load_scene(tmp_path / "s"), idx=range(3))
+
+
+def _odom_only(store):
+    return drive_messages(store, DRIVE, cloud_topics=())
+
+
+def _two_cloud_topics(store):
+    return drive_messages(store, DRIVE, cloud_topics=("/front", "/rear"), odom_topic=None)
+
+
+@pytest.mark.parametrize(
+    "case, message",
+    [
+        ("no_cloud", "no sensor_msgs/msg/PointCloud2 topic in the bag (topics: /odom (nav_msgs/msg/Odometry))"),
+        ("two_topics", "2 sensor_msgs/msg/PointCloud2 topics: /front, /rear: choose one with --topic"),
+        ("outside", "scan 5 (stamp 1700000000.512300 s) is 0.100 s after the end of the trajectory"),
+        ("not_a_bag", "not a ROS bag: expected a ROS 1 .bag file or a ROS 2 bag folder"),
+    ],
+)
+def test_cli_errors_are_one_line(bags, tmp_path, capsys, case, message):
+    source, extra = bags["ros1"], ["--poses", str(bags["tum"])]
+    if case == "no_cloud":
+        source = write_bag(tmp_path / "odom.bag", "ros1", _odom_only)
+    elif case == "two_topics":
+        source = write_bag(tmp_path / "two", "sqlite3", _two_cloud_topics)
+    elif case == "outside":
+        write_tum(tmp_path / "short.tum", STAMPS[:5], DRIVE.body[:5])
+        extra = ["--poses", str(tmp_path / "short.tum")]
+    else:
+        source = tmp_path / "scan.pcd"
+        source.write_text("# .PCD v0.7\n")
+    capsys.readouterr()
+    assert run([str(source), "--out", str(tmp_path / "out"), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fact: error: ") and message in err, err
+    assert not (tmp_path / "out").exists()
