@@ -60,12 +60,16 @@ def test_ros2_bag_gives_the_scene_of_the_ros1_bag(bags, kind):
     assert np.array_equal(one.poses, two.poses) and np.array_equal(one.timestamps, two.timestamps)
 
 
-def test_ros2_storage_file_reads_its_folder(bags):
+def test_ros2_storage_file_reads_its_folder_or_itself(bags, tmp_path):
     for kind, suffix in (("sqlite3", ".db3"), ("mcap", ".mcap")):
         (file,) = bags[kind].glob(f"*{suffix}")
         scene = import_rosbag(file, odom_topic="/odom")
         assert scene.meta["bag"] == str(bags[kind])
         assert_drive(scene)
+    (tmp_path / "alone.mcap").write_bytes(next(bags["mcap"].glob("*.mcap")).read_bytes())  # no metadata.yaml
+    scene = import_rosbag(tmp_path / "alone.mcap", odom_topic="/odom")
+    assert_drive(scene)
+    assert scene.name == "alone"
 
 
 def test_poses_interpolated_midway_between_trajectory_poses(bags, tmp_path):
@@ -180,6 +184,30 @@ def test_decode_without_intensity_and_without_xyz():
         decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("range", 8, 7)], rec), "/p")
     with pytest.raises(FactError, match="unknown datatype 9"):
         decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("z", 8, 9)], rec), "/p")
+    with pytest.raises(FactError, match="field 'z' \\(offset 8\\) runs past point_step 12"):
+        decode_cloud(cloud("ROS1_NOETIC", [("x", 0, 7), ("y", 4, 7), ("z", 8, 8)], rec), "/p")
+
+
+def test_damaged_bags_are_unreadable(bags, tmp_path):
+    (tmp_path / "cut.bag").write_bytes(bags["ros1"].read_bytes()[:20000])
+    with pytest.raises(FactError, match=r"cut.bag: unreadable bag: "):
+        import_rosbag(tmp_path / "cut.bag", odom_topic="/odom")
+    (tmp_path / "cut").mkdir()
+    for f in bags["mcap"].iterdir():
+        data = bytearray(f.read_bytes())
+        if f.suffix == ".mcap":
+            data[len(data) // 3 : len(data) // 3 + 4000] = bytes(4000)
+        (tmp_path / "cut" / f.name).write_bytes(bytes(data))
+    with pytest.raises(FactError, match=r"cut: unreadable bag: "):
+        import_rosbag(tmp_path / "cut", odom_topic="/odom")
+
+
+def test_cloud_without_valid_points(tmp_path):
+    drive = make_drive(n=3)
+    drive.raw[1]["x"] = np.nan
+    bag = write_bag(tmp_path / "nan.bag", "ros1", lambda s: drive_messages(s, drive))
+    with pytest.raises(FactError, match="nan.bag: cloud 1 on /points holds no valid points"):
+        import_rosbag(bag, odom_topic="/odom")
 
 
 def test_source_errors(tmp_path):

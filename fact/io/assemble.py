@@ -11,7 +11,7 @@ import numpy as np
 from fact.errors import FactError
 from fact.io.g2o import read_g2o
 from fact.io.pointcloud import LazyScans
-from fact.io.scene import Edge, Odometry, Scene, odometry_edges
+from fact.io.scene import Edge, Odometry, Scan, Scene, odometry_edges
 from fact.sensors import SensorModel
 
 
@@ -68,8 +68,8 @@ def graph_edges(path: str | Path, n_all: int, sel: Sequence[int] | None = None) 
     return edges
 
 
-def scene_from_files(
-    files: Sequence[Path],
+def scene_from_scans(
+    scans: Sequence[Scan],
     sensor: SensorModel,
     *,
     poses: np.ndarray | None = None,
@@ -80,9 +80,8 @@ def scene_from_files(
     name: str = "scene",
     meta: dict | None = None,
 ) -> Scene:
-    """A Scene of lazily read scans; estimated poses given, or from ``odometry``; the edges given (a user's
-    pose graph), else consecutive odometry edges."""
-    scans = LazyScans(files)
+    """A Scene of the scans; estimated poses given, or from ``odometry``; the edges given (a user's pose graph),
+    else consecutive odometry edges (the odometry's own when it ran)."""
     if poses is None:
         if odometry is None:
             raise FactError("no estimated poses: give a poses file or run odometry")
@@ -93,6 +92,11 @@ def scene_from_files(
     scene = Scene(scans, poses, edges, sensor, gt_poses, name, timestamps, meta or {})
     scene.validate()
     return scene
+
+
+def scene_from_files(files: Sequence[Path], sensor: SensorModel, **kw) -> Scene:
+    """scene_from_scans over scan files read lazily (fact.io.pointcloud.LazyScans)."""
+    return scene_from_scans(LazyScans(files), sensor, **kw)
 
 
 def check_count(n: int, n_scans: int, path: str | Path, what: str = "poses") -> None:

@@ -7,18 +7,19 @@ neither, from odometry over the scans. The decoded clouds are held in memory: --
 
 from __future__ import annotations
 
-import sqlite3
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from fact.errors import FactError
-from fact.io.assemble import check_count, frame_indices
+from fact.io.assemble import check_count, frame_indices, scene_from_scans
 from fact.io.importers import Option, require
 from fact.io.kitti_poses import read_kitti_poses
-from fact.io.scene import Odometry, Scan, Scene, odometry_edges
+from fact.io.scene import Odometry, Scan, Scene
 from fact.io.transform import read_transform
 from fact.io.tum import read_tum
 from fact.sensors import get_sensor
@@ -39,13 +40,11 @@ def bag_path(source: str | Path) -> Path:
     path = Path(source)
     if not path.exists():
         raise FactError("bag not found", path)
-    if path.is_dir():
-        if not (path / "metadata.yaml").is_file():
-            raise FactError("not a ROS 2 bag folder (no metadata.yaml)", path)
-        return path
-    if path.suffix in (".mcap", ".db3"):
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise FactError("not a ROS 2 bag folder (no metadata.yaml)", path)
+    if path.is_file() and path.suffix in (".mcap", ".db3"):
         return path.parent if (path.parent / "metadata.yaml").is_file() else path
-    if path.suffix != ".bag":
+    if path.is_file() and path.suffix != ".bag":
         raise FactError("not a ROS bag: expected a ROS 1 .bag file or a ROS 2 bag folder", path)
     return path
 
@@ -58,9 +57,11 @@ def cloud_dtype(fields: list[Any], point_step: int, bigendian: bool) -> np.dtype
             raise ValueError(f"field {f.name!r} has unknown datatype {f.datatype}")
         if f.name in names:
             continue
-        fmt = order + FIELD_TYPES[f.datatype]
+        fmt, count = order + FIELD_TYPES[f.datatype], max(f.count, 1)
+        if f.offset + np.dtype(fmt).itemsize * count > point_step:
+            raise ValueError(f"field {f.name!r} (offset {f.offset}) runs past point_step {point_step}")
         names.append(f.name)
-        formats.append(fmt if f.count <= 1 else (fmt, (f.count,)))
+        formats.append(fmt if count == 1 else (fmt, (count,)))
         offsets.append(f.offset)
     return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
 
@@ -122,14 +123,14 @@ def interpolate_poses(times: np.ndarray, poses: np.ndarray, stamps: np.ndarray, 
     return out
 
 
-def odometry_pose(msg: Any) -> np.ndarray:
-    """T_world_body of a nav_msgs/Odometry message (pose.pose)."""
+def odometry_pose(msg: Any, where: str) -> np.ndarray:
+    """T_world_body of a nav_msgs/Odometry message (pose.pose); ``where`` names it in an error."""
     from scipy.spatial.transform import Rotation
 
     p, q = msg.pose.pose.position, msg.pose.pose.orientation
     quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
     if not np.linalg.norm(quat) > 1e-9:
-        raise FactError("an odometry message has a zero quaternion")
+        raise FactError(f"{where}: an odometry message has a zero quaternion")
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = Rotation.from_quat(quat / np.linalg.norm(quat)).as_matrix(), (p.x, p.y, p.z)
     return T
@@ -152,57 +153,80 @@ def _topic(topics: dict[str, Any], topic: str, msgtype: str, path: Path) -> str:
     return topic
 
 
-def read_bag(path: Path, topic: str, odom_topic: str, select: Callable[[int], range]) -> dict[str, Any]:
-    """One pass over the bag: the clouds ``select(n)`` keeps of the n on ``topic`` (scans, header stamps) and,
-    if named, the odometry messages (stamps, T_world_body) of ``odom_topic``."""
+@dataclass
+class BagClouds:
+    """What one pass over a bag found: the kept clouds of a topic and the odometry messages, if asked for."""
+
+    path: Path
+    topic: str
+    n: int  # clouds on the topic
+    sel: range  # the indices kept
+    scans: list[Scan] = field(default_factory=list)
+    stamps: list[float] = field(default_factory=list)  # header stamps of the kept clouds, s
+    odom_t: list[float] = field(default_factory=list)
+    odom_T: list[np.ndarray] = field(default_factory=list)  # T_world_body
+
+
+@contextmanager
+def _unreadable(path: Path) -> Iterator[None]:
+    """Any error of rosbags itself (a damaged file raises all sorts) as a one-line FactError naming the bag."""
+    try:
+        yield
+    except FactError:
+        raise
+    except Exception as e:
+        raise FactError(f"unreadable bag: {str(e).splitlines()[0] if str(e) else type(e).__name__}", path) from None
+
+
+def _messages(reader: Any, topics: tuple[str, ...], path: Path) -> Iterator[tuple[Any, bytes]]:
+    """(connection, raw message) of the topics in bag order; the errors of the caller's loop body pass through."""
+    with _unreadable(path):
+        for con, _, raw in reader.messages([c for c in reader.connections if c.topic in topics]):
+            yield con, raw
+
+
+def read_bag(path: Path, topic: str, odom_topic: str, select: Callable[[int], range]) -> BagClouds:
+    """One pass over the bag: the clouds ``select(n)`` keeps of the n on ``topic`` and, if named, the
+    odometry messages of ``odom_topic``."""
     require("rosbags", "rosbag")
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
+    with _unreadable(path):
+        reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
     try:
-        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
-            topic = _topic(reader.topics, topic, POINTCLOUD2, path)
-            if odom_topic:
-                _topic(reader.topics, odom_topic, ODOMETRY, path)
-            n = reader.topics[topic].msgcount
-            out = {
-                "path": path,
-                "topic": topic,
-                "n": n,
-                "sel": select(n),
-                "scans": [],
-                "stamps": [],
-                "odom_t": [],
-                "odom_T": [],
-            }
-            keep, k = set(out["sel"]), 0
-            for con, _, raw in reader.messages([c for c in reader.connections if c.topic in (topic, odom_topic)]):
-                if con.topic == odom_topic:
+        topic = _topic(reader.topics, topic, POINTCLOUD2, path)
+        if odom_topic:
+            _topic(reader.topics, odom_topic, ODOMETRY, path)
+        n = reader.topics[topic].msgcount
+        out, k = BagClouds(path, topic, n, select(n)), 0
+        for con, raw in _messages(reader, (topic, odom_topic), path):
+            if con.topic == odom_topic:
+                with _unreadable(path):
                     msg = reader.deserialize(raw, con.msgtype)
-                    out["odom_t"].append(stamp_s(msg))
-                    out["odom_T"].append(odometry_pose(msg))
-                    continue
-                if k in keep:
+                out.odom_t.append(stamp_s(msg))
+                out.odom_T.append(odometry_pose(msg, f"{path}: {odom_topic}"))
+                continue
+            if k in out.sel:
+                with _unreadable(path):
                     msg = reader.deserialize(raw, con.msgtype)
-                    out["scans"].append(scan := decode_cloud(msg, topic))
-                    if not len(scan.points):
-                        raise FactError(f"cloud {k} on {topic} holds no valid points (skip it with --first/--last)")
-                    out["stamps"].append(stamp_s(msg))
-                k += 1
-    except (AnyReaderError, Reader1Error, Reader2Error, OSError, sqlite3.Error) as e:
-        raise FactError(f"unreadable bag: {str(e).splitlines()[0] if str(e) else type(e).__name__}", path) from None
+                out.scans.append(scan := decode_cloud(msg, topic))
+                if not len(scan.points):
+                    raise FactError(f"cloud {k} on {topic} holds no valid points (skip it with --first/--last)", path)
+                out.stamps.append(stamp_s(msg))
+            k += 1
+    finally:
+        with _unreadable(path):
+            reader.close()
     if k != n:
         raise FactError(f"the bag's index counts {n} messages on {topic}, but {k} were read", path)
     return out
 
 
-def body_poses(
-    bag: dict[str, Any], poses: Path | None, pose_format: str, odom_topic: str
-) -> tuple[np.ndarray | None, str]:
+def body_poses(bag: BagClouds, poses: Path | None, pose_format: str, odom_topic: str) -> tuple[np.ndarray | None, str]:
     """T_world_body of the kept scans and where they came from (None: to be estimated by odometry)."""
-    stamps, sel = np.asarray(bag["stamps"], dtype=np.float64), bag["sel"]
+    stamps, sel = np.asarray(bag.stamps, dtype=np.float64), bag.sel
     if poses is not None and odom_topic:
         raise FactError("give --poses or --odom-topic, not both")
     if poses is not None:
@@ -211,16 +235,14 @@ def body_poses(
         if pose_format != "kitti":
             raise FactError(f"unknown pose format {pose_format!r} (expected tum or kitti)")
         T = read_kitti_poses(poses)
-        if len(T) == bag["n"] != len(sel):
+        if len(T) == bag.n != len(sel):
             return T[list(sel)], str(poses)
         check_count(len(T), len(sel), poses)
         return T, str(poses)
     if odom_topic:
-        if not bag["odom_t"]:
-            raise FactError(f"odometry topic {odom_topic} holds no messages", bag["path"])
-        T = interpolate_poses(
-            np.array(bag["odom_t"]), np.stack(bag["odom_T"]), stamps, f"{bag['path']}: topic {odom_topic}"
-        )
+        if not bag.odom_t:
+            raise FactError(f"odometry topic {odom_topic} holds no messages", bag.path)
+        T = interpolate_poses(np.array(bag.odom_t), np.stack(bag.odom_T), stamps, f"{bag.path}: topic {odom_topic}")
         return T, f"topic {odom_topic}"
     return None, "odometry"
 
@@ -246,23 +268,18 @@ def import_rosbag(
     path, model = bag_path(source), get_sensor(sensor)
     bag = read_bag(path, topic, odom_topic, lambda n: frame_indices(n, first, last, step))
     T_world_body, pose_source = body_poses(bag, poses, pose_format, odom_topic)
-    scans = bag["scans"]
     if T_world_body is None:
         if extrinsic is not None:
             raise FactError("--extrinsic applies to the body poses of --poses or --odom-topic, not to odometry")
         if odometry is None:
             raise FactError("no poses: give --poses, --odom-topic or an odometry method", path)
-        est, edges = odometry(scans, model)
+        est = None
     else:
-        T_body_lidar = np.eye(4) if extrinsic is None else read_transform(extrinsic)
-        est = T_world_body @ T_body_lidar
-        edges = odometry_edges(est)
-    meta = {"source": "rosbag", "bag": str(path), "topic": bag["topic"], "poses": pose_source,
+        est = T_world_body @ (np.eye(4) if extrinsic is None else read_transform(extrinsic))
+    meta = {"source": "rosbag", "bag": str(path), "topic": bag.topic, "poses": pose_source,
             "extrinsic": None if extrinsic is None else str(extrinsic), "first": first, "last": last, "step": step}  # fmt: skip
-    name = path.stem if path.is_file() else path.name
-    scene = Scene(scans, est, edges, model, None, name, np.asarray(bag["stamps"], dtype=np.float64), meta)
-    scene.validate()
-    return scene
+    return scene_from_scans(bag.scans, model, poses=est, timestamps=np.asarray(bag.stamps, dtype=np.float64),
+                            odometry=odometry, name=path.stem if path.is_file() else path.name, meta=meta)  # fmt: skip
 
 
 # The importer interface (fact.io.importers).
@@ -279,9 +296,7 @@ OPTIONS = (
     Option("first", int, 0, "first cloud index"),
     Option("last", int | None, None, "last cloud index (inclusive)"),
     Option("step", int, 1, "keep every step-th cloud"),
-    Option(
-        "odometry", str, "icp_p2l", "odometry when neither --poses nor --odom-topic is given: icp_p2l, gicp or kiss"
-    ),
+    Option("odometry", str, "icp_p2l", "odometry without --poses or --odom-topic: icp_p2l, gicp or kiss"),
 )
 
 
