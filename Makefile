@@ -71,7 +71,7 @@ eval: $(STAMP)
 	$(VENV)/bin/fact probe $(REAL_OS)/scan_0.ply $(REAL_OS)/scan_1.ply --transform $(REAL_OS)/T_0_1.txt \
 	  --sensor os128 --per-class 20 --out eval/real_os128 $(EVAL_ARGS)
 
-# The viewer's speed targets (issue 4) on the cached demo scene, in headless chromium: startup, select, snap and a
+# The viewer's speed targets on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
 bench-viewer: $(STAMP) browser-deps
 	$(PY) scripts/bench_viewer.py --json bench_viewer.json

@@ -2,8 +2,8 @@
 
 Known answers: the shipped transforms (our re-registration) agree with the Ouster SDK's own trajectory to
 within class I0 (< 3 cm), and a metre of injected error is called I4. At the transform itself the shipped
-model calls the pair well aligned (P(I0) + P(I1) 0.77 with its network alone, 32adf48d1c5d; the 8d2cb257f3a0 weights put only 0.46 there and the
-rest on I2-I4, docs/EXPERIMENTS.md, "real scans").
+model calls the pair well aligned (P(I0) + P(I1) 0.77 with its network alone, 32adf48d1c5d; the 8d2cb257f3a0
+weights put only 0.46 there and the rest on I2-I4, docs/EXPERIMENTS.md, "real scans").
 """
 
 from functools import cache

@@ -1,5 +1,5 @@
-# Second draw of carpark_h.yaml's recipe with a fresh seed (session 14): scored by `make eval` with the first eight,
-# never used to choose a model.
+# Second draw of carpark_h.yaml's recipe with a fresh seed (added 2026-12-17, after the 32adf48d1c5d network was chosen):
+# scored by `make eval` with the first eight, never used to choose a model.
 name: confirm-errors-carpark-h
 seed: 234
 sensor: hdl32

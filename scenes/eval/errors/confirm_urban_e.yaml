@@ -1,5 +1,5 @@
-# Second draw of urban_e.yaml's recipe with a fresh seed (session 14): scored by `make eval` with the first eight,
-# never used to choose a model.
+# Second draw of urban_e.yaml's recipe with a fresh seed (added 2026-12-17, after the 32adf48d1c5d network was chosen):
+# scored by `make eval` with the first eight, never used to choose a model.
 name: confirm-errors-urban-e
 seed: 231
 sensor: hdl64

@@ -1,4 +1,4 @@
-# Third draw of suburban_f.yaml's recipe with fresh seeds (session 15): scored by `make eval` with the others; made
+# Third draw of suburban_f.yaml's recipe with fresh seeds (added 2026-12-17): scored by `make eval` with the others; made
 # before the statistics trees were first scored on it, and used to choose nothing.
 name: third-errors-suburban-f
 seed: 432

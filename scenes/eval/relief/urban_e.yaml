@@ -1,5 +1,5 @@
 # Held-out errors-of-every-class drive: urban_e (scenes/eval/errors/urban_e.yaml) with relief on every street
-# facade (piers, spandrels, dark panes; docs/MODEL_CARD.md, "Tried in session 11"). Not in `make eval`.
+# facade (piers, spandrels, dark panes; docs/EXPERIMENTS.md, 2026-12-17, "Facade relief"). Not in `make eval`.
 name: eval-relief-urban-e
 seed: 31
 sensor: hdl64
