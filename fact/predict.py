@@ -43,6 +43,14 @@ class EdgePrediction:
         """Probability that epsilon >= 0.25 m (classes BAD_CLASS and up)."""
         return float(sum(self.probabilities[BAD_CLASS:]))
 
+    @property
+    def error_text(self) -> str:
+        """The expected error for a person to read: "0.5 m or more" in the open class, whose midpoint is no
+        measurement of how far off the edge is."""
+        if self.predicted_class >= len(CLASS_BOUNDS_M):
+            return f"{CLASS_BOUNDS_M[-1]:g} m or more"
+        return f"{self.expected_error_m:.3f} m"
+
 
 def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePrediction:
     """EdgePrediction from class probabilities."""

@@ -47,9 +47,12 @@ class ExportPanel:
             self.summary_btn = gui.add_button("Show summary")
             self.summary_md = gui.add_markdown("")
             has_gt = self.review.scene.gt_poses is not None
-            variants = ("reregister", "gt") if has_gt else ("reregister",)
-            gui.add_markdown("**Fix every edge flagged I3–I4** (paper demo; 'gt' puts the ground truth in)")
-            self.variant_dd = gui.add_dropdown("Variant", variants, initial_value="reregister")
+            variants = ("repair", "gt") if has_gt else ("repair",)
+            gui.add_markdown(
+                "**Fix every edge flagged I3–I4**: 'repair' runs the candidate search on each and "
+                "applies what FACT scores better; 'gt' puts the ground truth in (the paper's demo)"
+            )
+            self.variant_dd = gui.add_dropdown("Variant", variants, initial_value="repair")
             self.fix_btn = gui.add_button("Fix every flagged edge", icon="tool", color="orange")
         self.export_btn.on_click(lambda e: self.app.spawn(self.export, name="factviz-export", client=self.client))
         self.download_btn.on_click(lambda e: self.download())
@@ -94,7 +97,7 @@ class ExportPanel:
         self.summary_md.content = summary_markdown(summary(self.review))
 
     def fix_flagged(self) -> None:
-        """The paper's demo: every unreviewed edge flagged I3-I4 replaced in one undoable step."""
+        """Every flagged edge not yet settled repaired (or replaced by ground truth) in one undoable step."""
         variant = self.variant_dd.value
         self.fix_btn.disabled = True
         try:
@@ -105,10 +108,10 @@ class ExportPanel:
             self.app.progress(None)
         if entry is None:
             self.client.add_notification(
-                "Nothing to fix", "No unreviewed edge is flagged I3–I4.", auto_close_seconds=5.0
+                "Nothing fixed", "No flagged edge left, or FACT judged no candidate better.", auto_close_seconds=5.0
             )
             return
-        self.client.add_notification("Flagged edges fixed", f"{len(entry.edges)} edges ({variant}); tick "
+        self.client.add_notification("Flagged edges fixed", f"{len(entry.edges)} edges ({entry.note}); tick "
                                      "'Map as opened (before)' to compare. Undo reverts all of them.",
                                      auto_close_seconds=10.0)  # fmt: skip
         self.show_summary()

@@ -6,8 +6,8 @@ One JSON object per line::
      "T_before": [[...4x4...]], "T_after": [[...]], "scores_before": [[p0..p4]], "scores_after": [[...]],
      "client": "tab-1", "note": ""}
 
-``action`` is one of ``snap``, ``reregister``, ``accept``, ``reject``, ``fix_flagged``, ``undo``,
-``redo``; ``edges`` lists the edges the action touched (several for ``fix_flagged``), and the
+``action`` is one of ``snap``, ``reregister``, ``repair``, ``accept``, ``reject``, ``fix_flagged``,
+``undo``, ``redo``; ``edges`` lists the edges the action touched (several for ``fix_flagged``), and the
 per-edge lists run parallel to it. Undo and redo name no edges: they step the history.
 A line cut short by a crash (the last one only) is moved aside to ``corrections.jsonl.torn`` with a
 warning when the journal is opened; any other unreadable line is an error naming the file and line, so
@@ -28,7 +28,7 @@ import numpy as np
 from fact.errors import FactError
 
 JOURNAL_NAME = "corrections.jsonl"
-ACTIONS = ("snap", "reregister", "accept", "reject", "fix_flagged", "undo", "redo")
+ACTIONS = ("snap", "reregister", "repair", "accept", "reject", "fix_flagged", "undo", "redo")
 
 
 @dataclass

@@ -65,6 +65,15 @@ def _describe(p: EdgePrediction | None) -> str:
     return "unscored" if p is None else f"I{p.predicted_class}"
 
 
+def _candidate_row(v) -> str:
+    """One row of the candidates table: a fact.repair.Verdict."""
+    c, p = v.candidate, v.prediction
+    source = c.source + "".join(f" = {o}" for o in c.also_from)
+    if p is None:
+        return f"| {source} | unscored | | | {c.fitness:.3f} |"
+    return f"| {source} | I{p.predicted_class} | {p.error_text} | {p.p_bad:.2f} | {c.fitness:.3f} |"
+
+
 class PairPanel:
     """Inspector and fixing panel of one tab."""
 
@@ -107,6 +116,8 @@ class PairPanel:
             self.method_dd = gui.add_dropdown("Method", ("gicp", "icp_p2l"), initial_value="gicp")
             self.start_dd = gui.add_dropdown("Start from", STARTS, initial_value=STARTS[0])
             self.rereg_btn = gui.add_button("Re-register", icon="refresh")
+            self.repair_btn = gui.add_button("Repair (candidate search)", icon="wand",
+                                             hint="current, motion model, map and global registration, judged by FACT")  # fmt: skip
             self.proposal_md = gui.add_markdown("")
             self.apply_btn = gui.add_button("Apply", icon="check", disabled=True, color="blue")
             self.cancel_btn = gui.add_button("Cancel", disabled=True)
@@ -119,6 +130,7 @@ class PairPanel:
         self.reject_btn.on_click(lambda e: self.reject())
         self.close_btn.on_click(lambda e: self.view.select(None))
         self.rereg_btn.on_click(lambda e: self.reregister())
+        self.repair_btn.on_click(lambda e: self.repair())
         self.apply_btn.on_click(lambda e: self.apply())
         self.cancel_btn.on_click(lambda e: self.cancel())
 
@@ -183,16 +195,18 @@ class PairPanel:
     def _texts(self) -> None:
         s = self.review.states[self.k]
         e, p = s.edge, s.prediction
-        self.header_md.content = f"**Edge {e.target}→{e.source}** · {e.kind} · {s.status} · revision {s.revision}"
+        still = " · still flagged" if s.status in ("fixed", "changed") and not s.settled else ""
+        self.header_md.content = (f"**Edge {e.target}→{e.source}** · {e.kind} · {s.status}{still} · "
+                                  f"revision {s.revision}")  # fmt: skip
         self.probs_html.content = probability_bars_html(p.probabilities if p else [0.0] * 5,
                                                         title="P(class) of its measurement" + ("" if p else ": unscored"))  # fmt: skip
         lines = []
         if p is not None:
-            lines.append(f"Estimated ε **{p.expected_error_m:.3f} m** (class I{p.predicted_class}) · "
+            lines.append(f"Estimated ε **{p.error_text}** (class I{p.predicted_class}) · "
                          f"P(≥I3) {p.p_bad:.2f} · entropy {p.entropy:.2f}")  # fmt: skip
         if s.map_prediction is not None:
             lines.append(f"As the map now places it: I{s.map_prediction.predicted_class}, "
-                         f"ε̂ {s.map_prediction.expected_error_m:.3f} m")  # fmt: skip
+                         f"ε̂ {s.map_prediction.error_text}")  # fmt: skip
         c = self.review.constraint(self.k)
         if c.weak:
             axis = ", ".join(f"{x:.2f}" for x in c.axis)
@@ -336,6 +350,23 @@ class PairPanel:
 
         self.worker.submit(job)
 
+    def repair(self) -> None:
+        """The candidate search (fact.repair) in the background; its best candidate becomes the proposal."""
+        self._token += 1
+        token, k = self._token, self.k
+        self.proposal_md.content = "_searching repair candidates (current, motion model, map, global)…_"
+        self.apply_btn.disabled = self.cancel_btn.disabled = True
+
+        def job() -> None:
+            t = time.perf_counter()
+            with self.app.interactive():
+                p = self.review.propose_repair(k)
+            if token == self._token:
+                self._offer(p, move=True)
+                self.app.record("repair", time.perf_counter() - t)
+
+        self.worker.submit(job)
+
     def _offer(self, p: Proposal, move: bool = False) -> None:
         """Show a scored proposal (``move``: put the source where it proposes)."""
         with self.view.lock, self.client.atomic():
@@ -356,7 +387,7 @@ class PairPanel:
         rows = [("class", _describe(now), _describe(p.prediction))]
         if now is not None and p.prediction is not None:
             rows += [("P(≥I3)", f"{now.p_bad:.2f}", f"{p.prediction.p_bad:.2f}"),
-                     ("est. ε", f"{now.expected_error_m:.3f} m", f"{p.prediction.expected_error_m:.3f} m")]  # fmt: skip
+                     ("est. ε", now.error_text, p.prediction.error_text)]  # fmt: skip
         if p.fitness_before is not None:
             rows.append((f"fitness ({p.method})", f"{p.fitness_before:.3f}", f"{p.fitness_after:.3f}"))
         eps0, eps1 = self.review.true_epsilon(p.index), self.review.true_epsilon(p.index, p.T)
@@ -367,14 +398,25 @@ class PairPanel:
         if p.error:
             rows.append(("not scored", "", p.error))
         table = "\n".join(f"| {a} | {b} | **{c}** |" for a, b, c in rows)
-        self.proposal_md.content = (
-            f"**Proposal: {p.action}** (not applied yet)\n\n| | now | proposed |\n|---|---|---|\n{table}"
-        )
+        verdict = "FACT: **better**" if p.improves else "FACT: ⚠ **no improvement**: applying needs 'Apply anyway'"
+        text = f"**Proposal: {p.action}** (not applied yet) · {verdict}\n\n| | now | proposed |\n|---|---|---|\n{table}"
+        if p.candidates:
+            text += (
+                "\n\n**Candidates considered** (best first)\n\n| from | class | est. ε | P(≥I3) | fitness |\n"
+                + "|---|---|---|---|---|\n"
+                + "\n".join(_candidate_row(v) for v in p.candidates)
+            )
+        if p.note:
+            text += f"\n\n{p.note}"
+        self.proposal_md.content = text
+        self.apply_btn.label = "Apply" if p.improves else "Apply anyway"
+        self.apply_btn.color = "blue" if p.improves else "orange"
 
     def apply(self) -> None:
         """Make the proposal the edge's measurement (refused if another tab changed the edge meanwhile)."""
         if self.proposal is not None:
-            self._act(lambda: self.review.apply(self.proposal, client=self.view.cid), "apply")
+            p = self.proposal  # 'Apply anyway' (shown when FACT sees no improvement) is the confirmation
+            self._act(lambda: self.review.apply(p, client=self.view.cid, confirm=not p.improves), "apply")
 
     def cancel(self) -> None:
         self._token += 1

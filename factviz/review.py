@@ -37,7 +37,8 @@ from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import EdgePrediction, Predictor, summarise
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
-Status = Literal["unreviewed", "accepted", "fixed", "rejected"]
+# fixed: applied and FACT scores it better than before; changed: applied on the expert's word though FACT does not
+Status = Literal["unreviewed", "accepted", "fixed", "changed", "rejected"]
 RegisterMethod = Literal["gicp", "icp_p2l"]
 MOVED_M = 0.01  # an implied transform moved by more than this (translation + 10 m x angle) is affected
 
@@ -59,7 +60,12 @@ class EdgeState:
 
     @property
     def expert(self) -> bool:
-        return self.status in ("accepted", "fixed")
+        return self.status in ("accepted", "fixed", "changed")
+
+    @property
+    def settled(self) -> bool:
+        """Reviewed and done with: accepted, rejected, or applied and no longer flagged (else it stays queued)."""
+        return self.status in ("accepted", "rejected") or (self.status != "unreviewed" and not flagged(self.prediction))
 
     @property
     def active(self) -> bool:
@@ -71,7 +77,7 @@ class Proposal:
     """A candidate new measurement for one edge, scored, not yet applied."""
 
     index: int
-    action: Literal["snap", "reregister"]
+    action: Literal["snap", "reregister", "repair"]
     T: np.ndarray
     prediction: EdgePrediction | None
     revision: int
@@ -80,6 +86,13 @@ class Proposal:
     fitness_after: float | None = None
     method: str = ""
     error: str = ""  # why it could not be scored (e.g. nothing co-visible)
+    improves: bool = False  # FACT scores it better than the measurement (fact.repair.improves)
+    candidates: list = field(default_factory=list)  # repair: fact.repair.Verdict of every candidate, best first
+    note: str = ""  # e.g. the weak axis whose translation the motion model gave
+
+
+class NoImprovement(FactError):
+    """Applying a proposal that FACT does not score better than the measurement, without confirmation."""
 
 
 @dataclass
@@ -187,7 +200,8 @@ class Review:
         kinds: set[str] | None = None,
         reviewed: bool | None = None,
     ) -> list[int]:
-        """Edge indices, worst first, through the filters (confidence = probability of the predicted class)."""
+        """Edge indices, worst first, through the filters (confidence = probability of the predicted class;
+        reviewed = settled: an applied edge that is still flagged counts as not reviewed)."""
         out = []
         for k, s in enumerate(self.states):
             p = s.prediction
@@ -197,7 +211,7 @@ class Review:
                 continue
             if kinds is not None and s.edge.kind not in kinds:
                 continue
-            if reviewed is not None and (s.status != "unreviewed") != reviewed:
+            if reviewed is not None and s.settled != reviewed:
                 continue
             out.append(k)
         return sorted(out, key=self.priority, reverse=True)
@@ -238,11 +252,48 @@ class Review:
             return None, None, str(exc)
         return summarise(probs, e.target, e.source, e.kind), feats, ""
 
+    def _improves(self, k: int, pred: EdgePrediction | None) -> bool:
+        from fact.repair import improves
+
+        return improves(pred, self.states[k].prediction)
+
     def propose_snap(self, k: int, T: np.ndarray) -> Proposal:
         """The expert's hand-placed T for edge k, re-scored by FACT."""
         rev = self.states[k].revision
         pred, feats, err = self._score(k, np.asarray(T, dtype=np.float64))
-        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err)
+        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err,
+                        improves=self._improves(k, pred))  # fmt: skip
+
+    def propose_repair(self, k: int) -> Proposal:
+        """The candidate search for edge k (fact.repair): its measurement, the motion model's guess, the pose the
+        map implies and a global registration, each refined by GICP and scored by FACT; the best is proposed."""
+        from fact.repair import repair_edge
+
+        if self.predictor is None:
+            raise FactError("no model loaded: the candidate search needs FACT to judge its candidates")
+        with self.lock:
+            s = self.states[k]
+            rev, edge, before = s.revision, s.edge, s.prediction
+            exclude = {j for j, o in enumerate(self.states) if flagged(o.prediction) and not o.settled}
+            motion = self._motion_guess(k, exclude - {k}) if edge.kind == "odometry" else None
+            implied = self.implied(k) if self.has_loops else None
+        r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied)
+        note = (
+            ""
+            if r.weak_axis is None
+            else (
+                "translation along the weak axis ("
+                + ", ".join(f"{a:.2f}" for a in r.weak_axis)
+                + ") from the motion model"
+            )
+        )
+        best = r.best
+        if best is None:
+            return Proposal(k, "repair", edge.T, None, rev, error="no candidate could be scored",
+                            candidates=r.verdicts, note=note)  # fmt: skip
+        c = best.candidate
+        return Proposal(k, "repair", c.T, best.prediction, rev, fitness_after=c.fitness, method=c.source,
+                        improves=r.improves, candidates=r.verdicts, note=note)  # fmt: skip
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
@@ -258,15 +309,23 @@ class Review:
         before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose, as after
         res = reregister(src, tgt, init) if method == "gicp" else register(src, tgt, init, method, **kw)
         pred, feats, err = self._score(k, res.T)
-        return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err)
+        return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err,
+                        improves=self._improves(k, pred))  # fmt: skip
 
     # ---- actions ---------------------------------------------------------------------------------
-    def apply(self, proposal: Proposal, client: str = "") -> Entry:
-        """Make a proposal the edge's measurement (an expert edge from now on)."""
+    def apply(self, proposal: Proposal, client: str = "", *, confirm: bool = False) -> Entry:
+        """Make a proposal the edge's measurement (an expert edge from now on): "fixed" when FACT scores it better
+        than before; one it does not needs ``confirm`` and leaves the edge "changed" (and queued while flagged)."""
         with self.lock:
             k = proposal.index
             self._check_revision(k, proposal.revision)
-            return self._commit(proposal.action, {k: (proposal.T, proposal.prediction, "fixed")}, client,
+            better = self._improves(k, proposal.prediction)
+            if not better and not confirm:
+                raise NoImprovement("FACT scores the proposal no better than the measurement "
+                                    f"({_describe(self.states[k].prediction)} now, "
+                                    f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
+            status = "fixed" if better else "changed"
+            return self._commit(proposal.action, {k: (proposal.T, proposal.prediction, status)}, client,
                                 note=proposal.method)  # fmt: skip
 
     def accept(self, k: int, client: str = "", revision: int | None = None) -> Entry:
@@ -287,56 +346,76 @@ class Review:
 
     def fix_flagged(
         self,
-        variant: Literal["gt", "reregister"] = "reregister",
+        variant: Literal["gt", "repair"] = "repair",
         *,
         min_class: int = BAD_CLASS,
         client: str = "",
         progress: Callable[[int, int], None] | None = None,
+        max_rounds: int = 3,
     ) -> Entry | None:
-        """The paper's demo in one undoable step: replace every unreviewed edge flagged >= min_class.
+        """Every flagged edge not yet settled (class >= min_class) repaired in one undoable step.
 
-        'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison);
-        'reregister' registers the pair again, by GICP between a coarse and a fine stage, from a motion-model guess
-        (the neighbouring odometry edge's T) for odometry edges and from the current T for loops.
+        'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison). 'repair' runs the
+        candidate search (fact.repair) on each and applies only what FACT scores better; it repeats over the edges
+        left while a round improves any (a repaired neighbour gives the motion model a better guess). The entry's
+        note says how many were improved, left unchanged (no other candidate) and refused (FACT judged no
+        candidate better).
         """
-        from fact.mapping.registration import crop_range, reregister
+        from fact.repair import repair_edge
 
         if variant == "gt" and self.scene.gt_poses is None:
             raise FactError("the scene has no ground truth to fix edges with")
+        if variant == "repair" and self.predictor is None:
+            raise FactError("no model loaded: the candidate search needs FACT to judge its candidates")
         with self.lock:  # choose under the lock, compute outside it, commit under it if nothing changed
             todo = [k for k in self.queue(reviewed=False) if self.states[k].active
                     and (p := self.states[k].prediction) is not None and p.predicted_class >= min_class]  # fmt: skip
             revisions = {k: self.states[k].revision for k in todo}
-            guesses = {k: self._motion_guess(k, set(todo)) if self.states[k].edge.kind == "odometry"
-                       else self.states[k].edge.T for k in todo}  # fmt: skip
-        changes = {}
-        for n, k in enumerate(todo):
-            e = self.states[k].edge
-            if variant == "gt":
-                T = self.scene.gt_relative(e)
-            else:
-                src = crop_range(self.scene.scans[e.source].points, self.scene.sensor)
-                tgt = crop_range(self.scene.scans[e.target].points, self.scene.sensor)
-                T = reregister(src, tgt, guesses[k], coarse=True).T
-            changes[k] = (T, self._score(k, T)[0], "fixed")
-            if progress is not None:
-                progress(n + 1, len(todo))
+            T_now = [s.edge.T for s in self.states]
+        changes: dict[int, tuple] = {}
+        if variant == "gt":
+            for n, k in enumerate(todo):
+                T = self.scene.gt_relative(self.states[k].edge)
+                changes[k] = (T, self._score(k, T)[0], "fixed")
+                if progress is not None:
+                    progress(n + 1, len(todo))
+            note = "gt"
+        else:
+            unchanged: set[int] = set()
+            for _ in range(max_rounds):
+                left = [k for k in todo if k not in changes]
+                improved = False
+                for n, k in enumerate(left):
+                    e = replace(self.states[k].edge, T=T_now[k])
+                    motion = self._motion_guess(k, set(left) - {k}, T_now) if e.kind == "odometry" else None
+                    r = repair_edge(self.predictor, self.scene, e, before=self.states[k].prediction, motion=motion)
+                    if r.improves:
+                        T_now[k] = r.best.candidate.T
+                        changes[k] = (T_now[k], r.best.prediction, "fixed")
+                        improved = True
+                        unchanged.discard(k)
+                    elif all(_same_pose(v.candidate.T, e.T) for v in r.verdicts):
+                        unchanged.add(k)
+                    if progress is not None:
+                        progress(n + 1, len(left))
+                if not improved:
+                    break
+            refused = len(todo) - len(changes) - len(unchanged)
+            note = f"repair: {len(changes)} improved, {len(unchanged)} unchanged, {refused} refused"
         if not changes:
             return None
         with self.lock:
             for k, rev in revisions.items():
                 self._check_revision(k, rev)
-            return self._commit("fix_flagged", changes, client, note=variant)
+            return self._commit("fix_flagged", changes, client, note=note)
 
-    def _motion_guess(self, k: int, flagged: set[int]) -> np.ndarray:
-        """T of the nearest odometry edge before or after edge k that is not flagged (constant velocity)."""
-        e = self.states[k].edge
-        for d in range(1, len(self.states)):
-            for key in ((e.target - d, e.source - d), (e.target + d, e.source + d)):
-                j = self.index.get(key)
-                if j is not None and j not in flagged and self.states[j].edge.kind == "odometry":
-                    return self.states[j].edge.T
-        return e.T
+    def _motion_guess(self, k: int, exclude: set[int], T_now: list[np.ndarray] | None = None) -> np.ndarray | None:
+        """Edge k's T by the motion model (fact.mapping.evidence.motion_model_guess) from the trusted edges
+        around it (not in ``exclude``), with their current measurements (or ``T_now``)."""
+        from fact.mapping.evidence import motion_model_guess
+
+        Ts = [s.edge.T for s in self.states] if T_now is None else T_now
+        return motion_model_guess(self.scene, k, exclude, edges=[replace(s.edge, T=T) for s, T in zip(self.states, Ts)])
 
     def undo(self, client: str = "") -> Entry | None:
         with self.lock:
@@ -487,7 +566,9 @@ class Review:
                                         self.journal.path if self.journal else None, n)  # fmt: skip
                     e = self.states[k].edge
                     pred = None if probs is None else summarise(probs, e.target, e.source, e.kind)
-                    status = {"accept": "accepted", "reject": "rejected"}.get(en.action, "fixed")
+                    status = {"accept": "accepted", "reject": "rejected"}.get(en.action)
+                    if status is None:  # an applied measurement: fixed only if FACT scored it better
+                        status = "fixed" if self._improves(k, pred) or en.note == "gt" else "changed"
                     changes[k] = (np.asarray(T, dtype=np.float64), pred, status)
                 self._commit(en.action, changes, en.client, en.note)
                 self._done[-1].entry = en
@@ -504,3 +585,12 @@ def _probs(p: EdgePrediction | None) -> list[float] | None:
 def flagged(pred: EdgePrediction | None) -> bool:
     """Whether a prediction puts the edge in a bad class (epsilon >= 0.25 m)."""
     return pred is not None and pred.predicted_class >= BAD_CLASS
+
+
+def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:
+    return not _moved(A, B)
+
+
+def _describe(p: EdgePrediction | None) -> str:
+    """Class and expected error of a prediction, for messages ("unscored" without one)."""
+    return "unscored" if p is None else f"I{p.predicted_class}, ε̂ {p.error_text}"

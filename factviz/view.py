@@ -42,7 +42,8 @@ def queue_label(rank: int, k: int, review) -> str:
     s = review.states[k]
     p = s.prediction
     score = "unscored" if p is None else f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}"
-    status = "" if s.status == "unreviewed" else f" [{s.status}]"
+    still = ", still flagged" if s.status in ("fixed", "changed") and not s.settled else ""
+    status = "" if s.status == "unreviewed" else f" [{s.status}{still}]"
     return f"{rank + 1}. {s.edge.target}→{s.edge.source} {s.edge.kind} {score}{status}"
 
 

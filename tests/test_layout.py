@@ -22,7 +22,7 @@ STAGES = (
     ("fact.features", "fact.mapping"),
     ("fact.sim",),
     ("fact.learn",),
-    ("fact.predict",),
+    ("fact.predict", "fact.repair"),
     ("fact.eval",),
     ("fact.cli",),
 )

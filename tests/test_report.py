@@ -133,7 +133,7 @@ def test_the_report_has_one_row_per_edge(reviewed, tmp_path):
     doc = json.loads(files["json"].read_text())
     assert len(doc["edges"]) == N and doc["edges"][BAD]["probabilities_before"][4] == pytest.approx(0.9)
     s = doc["summary"]
-    assert s["status"] == {"unreviewed": 3, "accepted": 1, "fixed": 1, "rejected": 1}
+    assert s["status"] == {"unreviewed": 3, "accepted": 1, "fixed": 1, "changed": 0, "rejected": 1}
     assert s["classes_before"] == {"I0": 4, "I1": 0, "I2": 0, "I3": 0, "I4": 2, "unscored": 0}
     assert s["classes_after"] == {"I0": 5, "I1": 0, "I2": 0, "I3": 0, "I4": 0, "unscored": 0}  # the loop is out
     assert s["true_classes_after"]["I0"] == 5 and s["model"] is None
@@ -209,7 +209,7 @@ def test_cli_export_replays_the_journal(tmp_path):
     assert str(out / "map.ply") in res.output and "ATE rmse before" in res.output and "classes after" in res.output
     doc = json.loads((out / "report.json").read_text())
     assert doc["summary"]["model"] == "pcr-test" and doc["voxel_m"] == 0.5
-    assert doc["summary"]["status"] == {"unreviewed": 3, "accepted": 1, "fixed": 1, "rejected": 1}
+    assert doc["summary"]["status"] == {"unreviewed": 3, "accepted": 1, "fixed": 1, "changed": 0, "rejected": 1}
     assert len(read_g2o(out / "graph.g2o").edges) == N - 1
 
 

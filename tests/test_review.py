@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.geometry import from_xyz_rpy, invert, relative
+from fact.geometry import from_xyz_rpy, relative
 from fact.io.scene import Edge, Scan, Scene, odometry_edges, save_scene
 from fact.mapping.degeneracy import translation_constraint
 from fact.predict import summarise
 from fact.sensors import HDL32E
 from factviz.journal import JOURNAL_NAME, Journal
-from factviz.review import Conflict, Proposal, Review
+from factviz.review import Conflict, NoImprovement, Proposal, Review
 
 BAD = 3  # index of the odometry edge made wrong
 
@@ -161,11 +161,14 @@ def test_fix_flagged_with_ground_truth_is_one_undoable_step():
     assert np.allclose(r.poses, scene.poses)
 
 
-def test_motion_guess_comes_from_a_good_neighbour():
+def test_motion_guess_comes_from_the_good_neighbours():
     scene = _scene(loop=False)
+    steady = from_xyz_rpy(2.0, 0.0, 0.0, 0.0, 0.0, 0.05)  # a constant-velocity drive, edge BAD slid by 0.8 m
+    for k, e in enumerate(scene.edges):
+        e.T = steady @ from_xyz_rpy(0.8, 0.0, 0, 0, 0, 0.02) if k == BAD else steady.copy()
     r = Review(scene, _preds(scene))
-    assert np.array_equal(r._motion_guess(BAD, {BAD}), r.states[BAD - 1].edge.T)
-    assert np.allclose(invert(r.states[BAD - 1].edge.T) @ r.states[BAD - 1].edge.T, np.eye(4))
+    assert np.allclose(r._motion_guess(BAD, {BAD}), steady, atol=1e-9)
+    assert np.allclose(r._motion_guess(BAD, {BAD - 1, BAD, BAD + 1}), steady, atol=1e-9)  # across a run
 
 
 def test_reregister_recovers_a_perturbed_edge_of_real_scans():
@@ -178,8 +181,10 @@ def test_reregister_recovers_a_perturbed_edge_of_real_scans():
     p = r.propose_reregister(0, "gicp")
     assert r.true_epsilon(0, p.T) < 0.03 and p.fitness_after > p.fitness_before
     assert p.prediction is None and p.error == "no model loaded"
-    r.apply(p)
-    assert r.states[0].status == "fixed" and r.states[0].action == "reregister" and r.true_epsilon(0) < 0.03
+    with pytest.raises(NoImprovement):  # no model loaded: FACT cannot judge it, so it needs the expert's word
+        r.apply(p)
+    r.apply(p, confirm=True)
+    assert r.states[0].status == "changed" and r.states[0].action == "reregister" and r.true_epsilon(0) < 0.03
 
 
 def test_constraint_is_the_target_scans_and_computed_once():

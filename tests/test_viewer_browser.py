@@ -2,8 +2,9 @@
 
 The scene has no predictions, so the app scores it first (the progress path). The test picks an edge
 from the review queue, colours it by co-visibility and by evidence, nudges it with the snap fields,
-re-registers and applies, undoes by hotkey and redoes by button, has a second tab accept the edge (the
-first tab's proposal is dropped), selects an edge by clicking it in 3-D, exports, downloads, and checks
+re-registers and applies (or, when FACT sees no improvement, applies anyway), undoes by hotkey and redoes
+by button, has a second tab accept the edge (the first tab's proposal is dropped), types a gross error in
+(applied anyway, still flagged) and repairs it by the candidate search (FACT's class improves), selects an edge by clicking it in 3-D, exports, downloads, and checks
 the files and the journal. A second test opens a copy of the demo scene (180 scans; simulated and
 scored into the scene cache first when it is not there, as `make demo` does), inspects its worst edge,
 snaps it to the ground truth in the fields and runs the paper's fix-every-flagged-edge demo.
@@ -168,25 +169,27 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         (target, source), t_select, t_snap = _inspect(page, "tiny")
         page.get_by_text("Snap gizmo", exact=True).first.click()
 
-        # re-register from the current estimate and apply
+        # re-register from the current estimate; FACT's verdict decides the button: Apply, or Apply anyway
         page.get_by_role("button", name="Re-register").click()
         page.get_by_text("Proposal: reregister").wait_for(timeout=120_000)
         _shot(page, "viewer_reregister.png")
-        page.get_by_role("button", name="Apply", exact=True).click()
+        better = page.get_by_text("FACT: better").count() > 0
+        page.get_by_role("button", name="Apply" if better else "Apply anyway", exact=True).click()
         entries = wait_until(
             lambda: [e for e in _journal(tiny_scene) if e["action"] == "reregister"], 30, "the journal"
         )
         assert entries[0]["edges"] == [[target, source]] and entries[0]["note"] == "gicp"
         assert np.asarray(entries[0]["T_after"][0]).shape == (4, 4) and entries[0]["client"].startswith("tab-")
-        page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
+        status = "fixed" if better else "changed"
+        page.get_by_text(f"· {status} ·").first.wait_for(timeout=30_000)
 
-        # undo by hotkey, redo by button: both journalled, the edge fixed again
+        # undo by hotkey, redo by button: both journalled, the edge back as it was applied
         page.mouse.click(40, 300)  # focus the page, not an input: hotkeys are ignored while typing
         page.keyboard.press("Control+z")
         wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "undo", 20, "undo by hotkey")
         page.get_by_role("button", name="Redo").click()
         wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "redo", 20, "redo by button")
-        page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
+        page.get_by_text(f"· {status} ·").first.wait_for(timeout=30_000)
 
         # a second tab sees the same review; its accept of this edge drops this tab's proposal on it
         page.get_by_label("y (m)").fill(f"{float(page.get_by_label('y (m)').input_value()) + 0.2:.3f}")
@@ -194,7 +197,7 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
         other = open_page(browser, server.url)
         other.get_by_label("Edge", exact=True).click()
-        other.get_by_role("option", name=re.compile(f" {target}→{source} .*fixed")).click()
+        other.get_by_role("option", name=re.compile(f" {target}→{source} .*{status}")).click()
         other.get_by_text(f"Edge {target}→{source} · ").wait_for(timeout=20_000)
         other.get_by_role("button", name="Accept edge").click()
         wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "accept", 20, "accept in the other tab")
@@ -203,6 +206,23 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         page.get_by_text("· accepted ·").first.wait_for(timeout=10_000)
         assert _journal(tiny_scene)[-1]["client"] != entries[0]["client"]
         other.close()
+
+        # a gross error (about 8 m and 30 deg) typed in: FACT calls it worse, so it takes 'Apply anyway', and the
+        # edge stays queued as still flagged; the candidate search then repairs it and FACT calls the repair better
+        shift = {"x (m)": 6.0, "y (m)": 5.0, "yaw (°)": 30.0}
+        fill_numbers(page, {k: float(page.get_by_label(k).input_value()) + v for k, v in shift.items()})
+        page.get_by_text("Proposal: snap").wait_for(timeout=60_000)
+        page.get_by_text("no improvement").first.wait_for(timeout=10_000)
+        page.get_by_role("button", name="Apply anyway", exact=True).click()
+        page.get_by_text("· changed · still flagged ·").first.wait_for(timeout=30_000)
+        page.get_by_role("button", name="Repair (candidate search)").click()
+        page.get_by_text("Proposal: repair").wait_for(timeout=120_000)
+        page.get_by_text("Candidates considered").wait_for(timeout=10_000)
+        _shot(page, "viewer_repair_candidates.png", "viewer_repair_candidates.png")
+        page.get_by_role("button", name="Apply", exact=True).click()
+        repair = wait_until(lambda: [e for e in _journal(tiny_scene) if e["action"] == "repair"], 30, "the journal")[0]
+        assert int(np.argmax(repair["scores_after"][0])) < int(np.argmax(repair["scores_before"][0])) == 4
+        page.get_by_text("· fixed ·").first.wait_for(timeout=30_000)
 
         # a click on a 3-D edge selects it: choosing the edge again frames the camera on it as the map now
         # places it (the applied fix may have moved it), so after closing the pair its edge is at the centre
@@ -223,7 +243,7 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         page.get_by_text(re.compile(r"Edge \d+→\d+ · ")).wait_for(state="hidden", timeout=10_000)
         page.get_by_text("Export", exact=True).first.click()
         page.get_by_role("button", name="Fix every flagged edge").click()
-        page.get_by_text(re.compile("Nothing to fix|Flagged edges fixed")).first.wait_for(timeout=120_000)
+        page.get_by_text(re.compile("Nothing fixed|Flagged edges fixed")).first.wait_for(timeout=300_000)
 
         # export, offered as a download
         page.get_by_role("button", name="Export corrected map").click()

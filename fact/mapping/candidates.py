@@ -1,0 +1,111 @@
+"""Repair candidates of one edge: starting hypotheses refined by GICP coarse to fine, and a global registration
+that needs no initial guess (Open3D FPFH features matched by RANSAC).
+
+The candidates are only proposals: fact.repair scores each with FACT and keeps the best by its verdict.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fact.geometry import invert, rotation_angle
+from fact.mapping.registration import reregister
+
+GLOBAL_VOXEL_M = 1.0  # FPFH on 1 m voxels: ~0.2 s for an HDL-32E pair, and the result refines to ~1 cm
+GLOBAL_FEATURE_RADIUS_M = 5.0
+SAME_POSE_M = 0.05  # refined results closer than this (translation + 10 m x rotation angle) are one candidate
+
+
+@dataclass
+class Candidate:
+    """One refined hypothesis: where it started, where GICP took it, and how well the clouds then overlap."""
+
+    source: str  # "current", "motion", "map", "global" (or a caller's name)
+    T_init: np.ndarray
+    T: np.ndarray  # T_target_source after refinement
+    fitness: float
+    inlier_rmse: float
+    seconds: float
+    also_from: list[str] = field(default_factory=list)  # other hypotheses that refined to the same pose
+
+
+def pose_distance(A: np.ndarray, B: np.ndarray) -> float:
+    """Translation difference plus 10 m times the rotation angle between two transforms (metres)."""
+    D = invert(A) @ B
+    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D))
+
+
+def global_registration(
+    source: np.ndarray, target: np.ndarray, *, voxel: float = GLOBAL_VOXEL_M, seed: int = 0
+) -> np.ndarray | None:
+    """T_target_source from FPFH features matched by RANSAC (no initial guess); None when too few points."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+
+    def prepared(points: np.ndarray):
+        cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+        cloud = cloud.voxel_down_sample(voxel)
+        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel, max_nn=30))
+        fpfh = reg.compute_fpfh_feature(
+            cloud, o3d.geometry.KDTreeSearchParamHybrid(radius=GLOBAL_FEATURE_RADIUS_M, max_nn=100)
+        )
+        return cloud, fpfh
+
+    (src, f_src), (tgt, f_tgt) = prepared(source), prepared(target)
+    if min(len(src.points), len(tgt.points)) < 10:
+        return None
+    dist = 1.5 * voxel
+    checkers = [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)]
+    res = reg.registration_ransac_based_on_feature_matching(
+        src, tgt, f_src, f_tgt, True, dist, reg.TransformationEstimationPointToPoint(False), 3, checkers,
+        reg.RANSACConvergenceCriteria(100_000, 0.999),
+    )  # fmt: skip
+    return np.array(res.transformation) if len(res.correspondence_set) >= 3 else None
+
+
+def refine_hypotheses(
+    source: np.ndarray, target: np.ndarray, inits: dict[str, np.ndarray], *, global_search: bool = True
+) -> list[Candidate]:
+    """Each starting T_target_source (and the global registration's) refined coarse to fine by GICP; results
+    that land on the same pose (SAME_POSE_M) are merged into the first, naming the others in also_from."""
+    starts, t_global = dict(inits), 0.0
+    if global_search:
+        t = time.perf_counter()
+        T_global = global_registration(source, target)
+        if T_global is not None:
+            starts["global"] = T_global
+        t_global = time.perf_counter() - t
+    out: list[Candidate] = []
+    for name, T0 in starts.items():
+        t = time.perf_counter()
+        res = reregister(source, target, np.asarray(T0, np.float64), coarse=True)
+        seconds = time.perf_counter() - t + (t_global if name == "global" else 0.0)
+        same = next((c for c in out if pose_distance(c.T, res.T) < SAME_POSE_M), None)
+        if same is not None:
+            same.also_from.append(name)
+            continue
+        out.append(Candidate(name, np.asarray(T0, np.float64), res.T, res.fitness, res.inlier_rmse, seconds))
+    return out
+
+
+def keep_along_axis(T: np.ndarray, T_reference: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """T with its translation along ``axis`` (unit, target frame) replaced by T_reference's: a registration
+    cannot see a slide along a direction the target scan does not constrain, the reference (motion model) can."""
+    a = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    out = np.array(T, np.float64)
+    out[:3, 3] += a * float(a @ (T_reference[:3, 3] - T[:3, 3]))
+    return out
+
+
+def information_without_axis(information: np.ndarray, T: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """A 6x6 information (rotation-first, right perturbation in the source frame) with no information on the
+    translation along ``axis`` (unit, target frame), so that the pose graph decides that component."""
+    b = T[:3, :3].T @ (np.asarray(axis, np.float64) / np.linalg.norm(axis))  # the axis in the source frame
+    P = np.eye(6)
+    P[3:, 3:] -= np.outer(b, b)
+    return P.T @ np.asarray(information, np.float64) @ P

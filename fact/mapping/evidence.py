@@ -1,0 +1,316 @@
+"""Evidence beyond the pair: kinematic plausibility of odometry edges and cycle residuals through loops.
+
+A slide along a corridor or open road leaves the clouds overlapping as well as before (a weakly constrained
+scan, fact.mapping.degeneracy), so FACT cannot see it; the scan times and the loop closures can.
+
+Kinematics: an odometry edge's forward motion M (earlier scan to later) over its dt gives a twist rate
+xi = log(M) / dt (rotation rate, velocity; body frame). The reference is the component-wise median of the
+rates of the REFERENCE_EDGES nearest other odometry edges on each side in time; the implied acceleration is
+|v - v_ref| / dt, the change from the neighbours' velocity within one edge's time. The median of 2 x 3 ignores
+up to two bad neighbours: one bad edge stands out of a run of good ones and its neighbours stay clean, two
+consecutive bad edges are both caught. Longer runs can spill on to their neighbours, and so can two bad edges
+within three of the sequence's ends, where the reference is one-sided (a real acceleration reads up to 2x).
+An edge is implausible when its speed, acceleration, rotation rate or lateral acceleration (speed x rotation
+rate) exceeds VehicleLimits; the speed and acceleration limits are widened by what a good registration's
+error does (odometry_noise_m / dt, / dt^2).
+
+Cycles: a loop (i, j, T_i_j) and the odometry path from i to j form a cycle with residual E = T_i_j^-1 T_chain
+(the identity when the edges agree), consistent while |t(E)| and angle(E) stay within a base tolerance plus
+a drift share of the path length. Localisation: an edge on a consistent cycle is cleared; the suspects are
+picked greedily among the rest, the edges on the most not yet explained inconsistent cycles, ties all taken
+(``tied``: the edges the loops cannot tell apart). Errors that cancel within a cycle (a misplaced scan's two
+edges) clear each other there; a greedy explanation can mask a second error on the same cycles.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Callable, Collection, Sequence
+from dataclasses import dataclass, fields
+from functools import cached_property
+from itertools import islice
+from typing import Literal
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import breadth_first_order
+from scipy.spatial.transform import Rotation
+
+from fact.errors import FactError
+from fact.geometry import invert, make_T, relative, rotation_angle
+from fact.io.scene import Edge, Scene
+
+TimeSource = Literal["timestamps", "rate"]
+Limit = Literal["speed", "acceleration", "yaw_rate", "lateral_acceleration"]
+REFERENCE_EDGES = 3  # trusted odometry neighbours per side in the kinematic reference (median of up to 6)
+CYCLE_TOL_M = 0.10  # a consistent short cycle's residual: the I1/I2 class bound, below it an edge is good
+CYCLE_DRIFT = 0.005  # plus 0.5 % of the path length, a good lidar odometry's drift (KITTI leaders 0.5-1 %)
+CYCLE_TOL_RAD = 0.01
+CYCLE_DRIFT_RAD_PER_M = 1e-4  # ~3x the rotation drift of KITTI's leading lidar odometry (0.002 deg/m)
+
+
+@dataclass(frozen=True)
+class VehicleLimits:
+    """What a road car can do, generous bounds that a real drive stays inside (m/s, m/s^2, rad/s, m)."""
+
+    max_speed: float = 50.0  # 180 km/h: above posted limits off unrestricted motorways; recipes cap at 40
+    max_acceleration: float = 8.0  # emergency braking on dry asphalt, ~0.8 g (UNECE R13-H asks >= 6.43)
+    max_yaw_rate: float = 1.5  # full lock (radius ~5 m) meets the lateral limit at sqrt(8 x 5) = 6.3 m/s: 1.26
+    max_lateral_acceleration: float = 8.0  # a road car's tyre grip, 0.8-0.9 g on a skidpad
+    odometry_noise_m: float = 0.05  # translation error of a good registration, tolerated on top
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0:
+                raise FactError(f"vehicle limit {f.name} must be a positive number (got {v!r})")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> VehicleLimits:
+        """Limits from a config mapping (a recipe's or scene meta's ``vehicle:``), defaults for the rest."""
+        unknown = sorted(set(d or {}) - {f.name for f in fields(cls)})
+        if unknown:
+            raise FactError(f"unknown vehicle limits {unknown}; known: {[f.name for f in fields(cls)]}")
+        return cls(**(d or {}))
+
+
+@dataclass(frozen=True)
+class KinematicEvidence:
+    """What an odometry edge implies about the vehicle's motion, against VehicleLimits."""
+
+    dt: float  # s between the edge's scans
+    time_source: TimeSource  # the scene's timestamps, or scan index / sensor.rate_hz
+    speed: float  # m/s: translation / dt
+    acceleration: float | None  # m/s^2: |v - v_ref| / dt; None without a trusted neighbour
+    yaw_rate: float  # rad/s: rotation angle / dt (a ground vehicle's is all yaw)
+    lateral_acceleration: float  # m/s^2: speed x yaw_rate
+    ratio: float  # the largest quantity over its (widened) limit: <= 1 is plausible
+    worst: Limit  # the limit that gave the ratio
+    implausible: bool
+
+
+@dataclass(frozen=True)
+class Cycle:
+    """A loop closure against the odometry path between its scans."""
+
+    loop: int  # edge index of the loop
+    path: tuple[int, ...]  # odometry edge indices from the loop's target to its source
+    length: float  # m, the path's summed translations
+    residual_m: float  # |t| of T_loop^-1 T_chain (the loop source's frame)
+    residual_rad: float
+    consistent: bool
+
+    @property
+    def edges(self) -> tuple[int, ...]:
+        return (self.loop, *self.path)
+
+
+@dataclass(frozen=True)
+class CycleEvidence:
+    """What the loops' cycles say of one edge (the rule: the module docstring)."""
+
+    cycles: int  # cycles through the edge
+    inconsistent: int  # of them inconsistent
+    min_residual_m: float  # smallest translation residual of a cycle through it
+    suspect: bool  # picked to explain inconsistent cycles
+    tied: int  # suspects the loops cannot tell apart from this one, itself included; 0 if not suspect
+    residual_m: float | None = None  # a loop's own cycle; None for odometry
+    residual_rad: float | None = None
+
+    @property
+    def share(self) -> float:
+        return self.inconsistent / self.cycles
+
+
+def _left_jacobian(w: np.ndarray) -> np.ndarray:
+    th, W = float(np.linalg.norm(w)), np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    a, b = ((1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3) if th > 1e-6 else (0.5, 1 / 6)
+    return np.eye(3) + a * W + b * W @ W
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Twist (rotation vector, velocity) of a transform: se3_exp(se3_log(T)) == T."""
+    w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    return np.r_[w, np.linalg.solve(_left_jacobian(w), T[:3, 3])]
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """Transform of a twist (rotation first): constant body velocity for unit time, a screw motion."""
+    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), _left_jacobian(xi[:3]) @ xi[3:])
+
+
+def scan_times(scene: Scene) -> tuple[np.ndarray, TimeSource] | None:
+    """Scan times in seconds: the scene's timestamps, else index / sensor.rate_hz; None when neither is known."""
+    if scene.timestamps is not None:
+        return np.asarray(scene.timestamps, np.float64), "timestamps"
+    rate = float(getattr(scene.sensor, "rate_hz", 0.0) or 0.0)
+    return (np.arange(len(scene)) / rate, "rate") if np.isfinite(rate) and rate > 0 else None
+
+
+@dataclass
+class _Step:
+    """An odometry edge with a usable time: index, earlier scan, midpoint time, dt, motion earlier -> later."""
+
+    k: int
+    first: int
+    mid: float
+    dt: float
+    M: np.ndarray
+
+    @cached_property
+    def rate(self) -> np.ndarray:
+        return se3_log(self.M) / self.dt
+
+    def oriented(self, M: np.ndarray, e: Edge) -> np.ndarray:
+        """A forward motion as the edge's T_target_source (and back: the map is its own inverse)."""
+        return M if e.target == self.first else invert(M)
+
+
+def _timeline(scene: Scene, edges: Sequence[Edge]) -> tuple[list[_Step], TimeSource] | None:
+    """The odometry edges with a finite, positive dt, by midpoint time."""
+    if (found := scan_times(scene)) is None:
+        return None
+    t, steps = found[0], []
+    for k, e in enumerate(edges):
+        a, b = sorted((e.target, e.source))
+        if e.kind == "odometry" and np.isfinite(dt := t[b] - t[a]) and dt > 0:
+            steps.append(_Step(k, a, 0.5 * (t[a] + t[b]), float(dt), e.T if e.target == a else invert(e.T)))
+    return sorted(steps, key=lambda s: s.mid), found[1]
+
+
+def _sides(steps: list[_Step], i: int, skip: Collection[int], count: int) -> list[_Step]:
+    """Up to ``count`` trusted steps on each side of position i, nearest first (before, then after)."""
+    sides = (range(i - 1, -1, -1), range(i + 1, len(steps)))
+    return [s for side in sides for s in islice((steps[j] for j in side if steps[j].k not in skip), count)]
+
+
+def motion_model_guess(
+    scene: Scene, k: int, exclude: Collection[int] = frozenset(), *, edges: Sequence[Edge] | None = None
+) -> np.ndarray | None:
+    """Edge k's T_i_j as constant velocity predicts it from the nearest trusted odometry edges.
+
+    Skips edge k and those in ``exclude``; interpolates the twist rates of the nearest trusted edge before
+    and after linearly in time (one side alone: extrapolates), times edge k's dt. None for a loop, an edge
+    without a time, or when no trusted neighbour is left. ``edges`` default to the scene's.
+    """
+    edges = scene.edges if edges is None else edges
+    if not 0 <= k < len(edges):
+        raise FactError(f"no edge {k} in a graph of {len(edges)}")
+    steps = (_timeline(scene, edges) or ([], None))[0]
+    i = next((i for i, s in enumerate(steps) if s.k == k), None)
+    if i is None or not (near := _sides(steps, i, {k, *exclude}, 1)):
+        return None
+    a, b, s = near[0], near[-1], steps[i]
+    rate = a.rate if a.mid == b.mid else a.rate + (b.rate - a.rate) * (s.mid - a.mid) / (b.mid - a.mid)
+    return s.oriented(se3_exp(rate * s.dt), edges[k])
+
+
+def kinematic_evidence(
+    scene: Scene,
+    limits: VehicleLimits | None = None,
+    *,
+    exclude: Collection[int] = frozenset(),
+    edges: Sequence[Edge] | None = None,
+) -> list[KinematicEvidence | None]:
+    """Per edge, the motion its T implies against the limits; None for loops and edges without a time.
+
+    Edges in ``exclude`` (e.g. flagged ones) still get evidence but are no other edge's reference.
+    """
+    lim, edges = limits or VehicleLimits(), scene.edges if edges is None else edges
+    out: list[KinematicEvidence | None] = [None] * len(edges)
+    steps, source = _timeline(scene, edges) or ([], "rate")
+    for i, s in enumerate(steps):
+        ref = [m.rate for m in _sides(steps, i, {s.k, *exclude}, REFERENCE_EDGES)]
+        acc = float(np.linalg.norm(s.rate[3:] - np.median(ref, axis=0)[3:])) / s.dt if ref else None
+        speed, yaw = float(np.linalg.norm(s.M[:3, 3])) / s.dt, float(np.linalg.norm(s.rate[:3]))
+        ratios: dict[Limit, float] = {
+            "speed": speed / (lim.max_speed + lim.odometry_noise_m / s.dt),
+            "acceleration": 0.0 if acc is None else acc / (lim.max_acceleration + lim.odometry_noise_m / s.dt**2),
+            "yaw_rate": yaw / lim.max_yaw_rate,
+            "lateral_acceleration": speed * yaw / lim.max_lateral_acceleration,
+        }
+        w = max(ratios, key=ratios.__getitem__)
+        out[s.k] = KinematicEvidence(s.dt, source, speed, acc, yaw, speed * yaw, ratios[w], w, ratios[w] > 1.0)
+    return out
+
+
+def _odometry_paths(n: int, edges: Sequence[Edge]) -> Callable[[int, int], list[tuple[int, int, int]] | None]:
+    """A function giving the breadth-first odometry path from scan i to j as (from, to, edge index) steps."""
+    index: dict[tuple[int, int], int] = {}
+    for k, e in enumerate(edges):
+        if e.kind == "odometry":
+            index.setdefault((e.target, e.source), k)
+            index.setdefault((e.source, e.target), k)
+    rows, cols = zip(*index) if index else ((), ())
+    graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+
+    def path(i: int, j: int) -> list[tuple[int, int, int]] | None:
+        pred = breadth_first_order(graph, j, directed=False, return_predecessors=True)[1]
+        steps = []
+        while i != j and pred[i] >= 0:
+            steps.append((i, int(pred[i]), index[(i, int(pred[i]))]))
+            i = int(pred[i])
+        return steps if i == j else None
+
+    return path
+
+
+def loop_cycles(scene: Scene, poses: np.ndarray | None = None, *, edges: Sequence[Edge] | None = None) -> list[Cycle]:
+    """The cycle of every loop whose scans the odometry joins: the loop against the path between them.
+
+    The chain is the path's edges composed, or relative(poses[i], poses[j]) when poses are given (e.g. the
+    map after fixes). Consistent: residual within CYCLE_TOL_M / _RAD + CYCLE_DRIFT / _RAD_PER_M x length.
+    """
+    edges, n = scene.edges if edges is None else edges, len(scene)
+    if poses is not None and np.shape(poses) != (n, 4, 4):
+        raise FactError(f"{len(poses)} poses for {n} scans")
+    odometry_path, out = _odometry_paths(n, edges), []
+    for k, e in enumerate(edges):
+        if e.kind != "loop" or (path := odometry_path(e.target, e.source)) is None:
+            continue
+        chain = np.eye(4)
+        for a, b, m in path:
+            chain = chain @ (edges[m].T if edges[m].key == (a, b) else invert(edges[m].T))
+        E = invert(e.T) @ (chain if poses is None else relative(poses[e.target], poses[e.source]))
+        length = float(sum(np.linalg.norm(edges[m].T[:3, 3]) for _, _, m in path))
+        res_m, res_rad = float(np.linalg.norm(E[:3, 3])), rotation_angle(E)
+        ok = res_m <= CYCLE_TOL_M + CYCLE_DRIFT * length and res_rad <= CYCLE_TOL_RAD + CYCLE_DRIFT_RAD_PER_M * length
+        out.append(Cycle(k, tuple(m for _, _, m in path), length, res_m, res_rad, ok))
+    return out
+
+
+def _suspects(cycles: Sequence[Cycle]) -> dict[int, int]:
+    """Edge -> tied count of the edges picked, greedily, to explain the inconsistent cycles."""
+    cleared = {k for c in cycles if c.consistent for k in c.edges}
+    through: dict[int, set[int]] = defaultdict(set)
+    for n, c in enumerate(cycles):
+        for k in () if c.consistent else set(c.edges) - cleared:
+            through[k].add(n)
+    unexplained, out = set().union(*through.values()), {}
+    while unexplained:
+        counts = {k: len(s & unexplained) for k, s in through.items() if k not in out}
+        if (best := max(counts.values(), default=0)) == 0:
+            break  # the rest lies on cleared edges only
+        picked = {k: frozenset(through[k] & unexplained) for k, c in counts.items() if c == best}
+        out |= {k: sum(x == explained for x in picked.values()) for k, explained in picked.items()}
+        unexplained -= set().union(*picked.values())
+    return out
+
+
+def cycle_evidence(
+    scene: Scene, poses: np.ndarray | None = None, *, edges: Sequence[Edge] | None = None
+) -> list[CycleEvidence | None]:
+    """Per edge, what the loops' cycles through it say (see loop_cycles); None for an edge on no cycle."""
+    cycles = loop_cycles(scene, poses, edges=edges)
+    suspects, through = _suspects(cycles), defaultdict(list)
+    for c in cycles:
+        for k in c.edges:
+            through[k].append(c)
+    out: list[CycleEvidence | None] = [None] * len(scene.edges if edges is None else edges)
+    for k, cs in through.items():
+        own = next((c for c in cs if c.loop == k), None)
+        out[k] = CycleEvidence(
+            len(cs), sum(not c.consistent for c in cs), min(c.residual_m for c in cs), k in suspects,
+            suspects.get(k, 0), own and own.residual_m, own and own.residual_rad,
+        )  # fmt: skip
+    return out

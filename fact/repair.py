@@ -1,0 +1,116 @@
+"""Repairing one edge: candidates from several starting hypotheses (fact.mapping.candidates), each judged by
+FACT, the same classifier that flagged the edge; the best by FACT's verdict is proposed, with all considered.
+
+A candidate improves on the edge's measurement only when FACT's expected error drops by at least
+IMPROVE_RELATIVE of it and IMPROVE_ABS_M (``improves``); a proposal that does not is shown as "no improvement".
+Where the target scan is weakly constrained (fact.mapping.degeneracy), the translation along its weak axis is
+taken from the motion model, when there is one: no registration can see a slide along that axis.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.io.scene import Edge, Scene
+from fact.mapping.candidates import Candidate, keep_along_axis, refine_hypotheses
+from fact.mapping.degeneracy import scan_constraint
+from fact.mapping.registration import crop_range
+from fact.predict import EdgePrediction, Predictor, summarise
+
+IMPROVE_RELATIVE = 0.1
+IMPROVE_ABS_M = 0.01
+
+
+@dataclass
+class Verdict:
+    """FACT's verdict on one candidate (None with the reason when the pair could not be scored)."""
+
+    candidate: Candidate
+    prediction: EdgePrediction | None
+    error: str = ""
+
+
+@dataclass
+class Repair:
+    """The candidates of one edge, best first by FACT, and whether the best improves on the measurement."""
+
+    edge: Edge
+    before: EdgePrediction | None  # FACT on the edge's measurement now
+    verdicts: list[Verdict] = field(default_factory=list)
+    weak_axis: tuple[float, float, float] | None = None  # the axis whose translation the motion model gave
+    seconds: float = 0.0
+
+    @property
+    def best(self) -> Verdict | None:
+        return self.verdicts[0] if self.verdicts and self.verdicts[0].prediction is not None else None
+
+    @property
+    def improves(self) -> bool:
+        return self.best is not None and improves(self.best.prediction, self.before)
+
+
+def improves(after: EdgePrediction | None, before: EdgePrediction | None) -> bool:
+    """Whether FACT judges ``after`` better than ``before``: a lower expected error by the margins above."""
+    if after is None:
+        return False
+    if before is None:
+        return True
+    gain = before.expected_error_m - after.expected_error_m
+    return gain >= max(IMPROVE_ABS_M, IMPROVE_RELATIVE * before.expected_error_m)
+
+
+def rank_key(v: Verdict) -> tuple[float, float, float]:
+    """Best first: scored before unscored, lower expected error, then lower P(>= I3), then higher fitness."""
+    p = v.prediction
+    return (np.inf, np.inf, -v.candidate.fitness) if p is None else (p.expected_error_m, p.p_bad, -v.candidate.fitness)
+
+
+def repair_edge(
+    predictor: Predictor,
+    scene: Scene,
+    edge: Edge,
+    *,
+    before: EdgePrediction | None = None,
+    motion: np.ndarray | None = None,
+    implied: np.ndarray | None = None,
+    global_search: bool = True,
+) -> Repair:
+    """Candidates for ``edge`` from its measurement, the motion model's guess (``motion``), the pose the map
+    implies (``implied``, e.g. through loops) and a global registration, each refined and scored by FACT.
+
+    ``before`` is FACT's verdict on the measurement (scored here when not given).
+    """
+    t0 = time.perf_counter()
+    if before is None:
+        before = _score(predictor, scene, edge, edge.T)[0]
+    inits = {"current": edge.T}
+    if motion is not None:
+        inits["motion"] = motion
+    if implied is not None:
+        inits["map"] = implied
+    source = crop_range(scene.scans[edge.source].points, scene.sensor)
+    target = crop_range(scene.scans[edge.target].points, scene.sensor)
+    candidates = refine_hypotheses(source, target, inits, global_search=global_search)
+    constraint = scan_constraint(scene, edge.target)
+    weak = constraint.axis if constraint.weak and motion is not None else None
+    verdicts = []
+    for c in candidates:
+        if weak is not None:
+            c.T = keep_along_axis(c.T, motion, np.asarray(weak))
+        pred, err = _score(predictor, scene, edge, c.T)
+        verdicts.append(Verdict(c, pred, err))
+    verdicts.sort(key=rank_key)
+    return Repair(edge, before, verdicts, weak, time.perf_counter() - t0)
+
+
+def _score(predictor: Predictor, scene: Scene, edge: Edge, T: np.ndarray) -> tuple[EdgePrediction | None, str]:
+    try:
+        probs, _ = predictor.score_pair(scene.scans[edge.target].points, scene.scans[edge.source].points, T,
+                                        scene.sensor)  # fmt: skip
+    except FactError as exc:  # e.g. nothing co-visible at this pose
+        return None, str(exc)
+    return summarise(probs, edge.target, edge.source, edge.kind), ""

@@ -1,0 +1,243 @@
+"""Kinematic plausibility and cycle residuals on constructed scenes with known answers."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from fact.errors import FactError
+from fact.geometry import from_xyz_rpy, make_T, relative
+from fact.io.scene import Edge, Scan, Scene, odometry_edges
+from fact.mapping.evidence import (
+    VehicleLimits,
+    cycle_evidence,
+    kinematic_evidence,
+    loop_cycles,
+    motion_model_guess,
+    scan_times,
+    se3_exp,
+    se3_log,
+)
+from fact.mapping.posegraph import rechain
+from fact.sensors import HDL64E
+
+RNG = np.random.default_rng(0)
+SENSOR = replace(HDL64E, rate_hz=10.0)
+
+
+def scene_of(poses, times=None, loops=(), sensor=SENSOR):
+    """A scene with tiny dummy scans, exact odometry edges and loop edges (i, j) from the poses."""
+    scans = [Scan(RNG.uniform(-5, 5, (10, 3)).astype(np.float32)) for _ in poses]
+    edges = odometry_edges(poses) + [Edge(i, j, relative(poses[i], poses[j]), "loop") for i, j in loops]
+    return Scene(scans, poses, edges, sensor, timestamps=None if times is None else np.asarray(times, float))
+
+
+def drive(n=30, speed=10.0, yaw_rate=0.0, times=None):
+    """Poses of a constant body twist (a straight line or a circle arc) at the given times (10 Hz default)."""
+    t = np.arange(n) * 0.1 if times is None else np.asarray(times, float)
+    xi = np.array([0, 0, yaw_rate, speed, 0, 0])
+    return np.stack([se3_exp(xi * tk) for tk in t]), t
+
+
+def slide(scene, k, d=(8.0, 0.0, 0.0)):
+    """Edge k's T with an extra translation d in the source frame (a slide along the road)."""
+    scene.edges[k].T = scene.edges[k].T @ make_T(t=np.asarray(d))
+
+
+def implausible(ev):
+    return [k for k, e in enumerate(ev) if e is not None and e.implausible]
+
+
+def test_se3_log_inverts_exp():
+    for _ in range(20):
+        T = from_xyz_rpy(*RNG.uniform(-5, 5, 3), *RNG.uniform(-1, 1, 3))
+        assert np.allclose(se3_exp(se3_log(T)), T, atol=1e-12)
+    assert np.allclose(se3_log(np.eye(4)), 0)
+
+
+def test_straight_drive_is_plausible():
+    poses, t = drive()
+    ev = kinematic_evidence(scene_of(poses, t))
+    assert implausible(ev) == [] and all(e.time_source == "timestamps" for e in ev)
+    assert all(e.speed == pytest.approx(10.0) and e.acceleration == pytest.approx(0, abs=1e-9) for e in ev)
+    assert all(e.yaw_rate == pytest.approx(0, abs=1e-12) and e.ratio == pytest.approx(10 / 50.5) for e in ev)
+
+
+def test_noisy_drive_with_real_acceleration_is_plausible():
+    t = np.arange(40) * 0.1
+    x = 5 * t + 0.5 * 4.0 * t**2  # 4 m/s^2 from 5 m/s
+    poses = np.stack([make_T(t=[xk, 0, 0]) for xk in x])
+    scene = scene_of(poses, t)
+    for e in scene.edges:  # ~1 cm registration noise per axis
+        e.T = e.T @ from_xyz_rpy(*RNG.normal(0, 0.01, 3), *RNG.normal(0, 0.001, 3))
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [] and max(e.ratio for e in ev) < 0.8
+
+
+def test_one_slide_is_implausible_and_its_neighbours_are_not():
+    poses, t = drive()
+    scene = scene_of(poses, t)
+    slide(scene, 12)
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [12]
+    assert ev[12].speed == pytest.approx(90.0) and ev[12].acceleration == pytest.approx(800.0)
+    assert ev[11].acceleration == pytest.approx(0, abs=1e-9) and ev[13].acceleration == pytest.approx(0, abs=1e-9)
+
+
+def test_a_weak_slide_is_caught_at_10_hz_but_not_between_keyframes_half_a_second_apart():
+    poses, t = drive()
+    scene = scene_of(poses, t)
+    slide(scene, 12, (0.3, 0, 0))  # a bad class-3 edge: 3 m/s change in 0.1 s
+    assert implausible(kinematic_evidence(scene)) == [12]
+    scene.timestamps = t * 5  # 2 m/s, 0.3 m in 0.5 s is a car's 1.2 m/s^2
+    assert implausible(kinematic_evidence(scene)) == []
+
+
+@pytest.mark.parametrize("second", [(8.0, 0, 0), (-8.0, 0, 0), (0, 3.0, 0)])
+def test_two_consecutive_bad_edges_are_both_caught(second):
+    poses, t = drive()
+    scene = scene_of(poses, t)
+    slide(scene, 12)
+    slide(scene, 13, second)
+    assert implausible(kinematic_evidence(scene)) == [12, 13]
+
+
+def test_rate_fallback_when_there_are_no_timestamps():
+    poses, t = drive()
+    with_times = kinematic_evidence(scene_of(poses, t * 2))  # timestamps win over the 10 Hz rate
+    fallback = kinematic_evidence(scene_of(poses, None))
+    assert all(e.time_source == "rate" and e.dt == pytest.approx(0.1) for e in fallback)
+    assert all(a.speed == pytest.approx(2 * b.speed) for a, b in zip(fallback, with_times))
+    assert scan_times(scene_of(poses, None, sensor=replace(SENSOR, rate_hz=0.0))) is None
+    none = scene_of(poses, None, sensor=replace(SENSOR, rate_hz=0.0))
+    assert kinematic_evidence(none) == [None] * len(none.edges) and motion_model_guess(none, 3) is None
+
+
+def test_loops_and_edges_without_time_get_none():
+    poses, t = drive(n=10)
+    t[5] = t[4]  # a repeated timestamp: edge (4, 5) has no usable dt
+    scene = scene_of(poses, t, loops=[(0, 9)])
+    ev = kinematic_evidence(scene)
+    assert ev[4] is None and ev[-1] is None and ev[3] is not None
+    assert motion_model_guess(scene, len(scene.edges) - 1) is None
+
+
+def test_motion_model_guess_across_a_run_of_three_excluded_edges():
+    poses, t = drive()
+    scene = scene_of(poses, t)
+    for k in (11, 12, 13):
+        slide(scene, k, RNG.normal(0, 3, 3))
+    for k in (11, 12, 13):
+        guess = motion_model_guess(scene, k, exclude={11, 12, 13})
+        assert np.allclose(guess, relative(poses[k], poses[k + 1]), atol=1e-6)
+    assert np.allclose(motion_model_guess(scene, 28), relative(poses[28], poses[29]), atol=1e-6)  # one side
+    assert motion_model_guess(scene, 0, exclude=set(range(29))) is None
+    with pytest.raises(FactError):
+        motion_model_guess(scene, 99)
+
+
+def test_motion_model_guess_scales_with_the_time_gaps_and_follows_a_reversed_edge():
+    poses, t = drive(speed=8.0, times=np.cumsum(RNG.uniform(0.05, 0.2, 30)))
+    scene = scene_of(poses, t)
+    scene.edges[7] = Edge(8, 7, relative(poses[8], poses[7]))  # target after source
+    for k in (6, 7, 8):
+        e = scene.edges[k]
+        guess = motion_model_guess(scene, k, exclude={6, 7, 8})
+        assert np.allclose(guess, relative(poses[e.target], poses[e.source]), atol=1e-6)
+    assert implausible(kinematic_evidence(scene)) == []
+
+
+def test_curved_drive_at_constant_yaw_rate_is_plausible_and_guessed():
+    times = np.arange(40) * 0.1 + RNG.uniform(-0.02, 0.02, 40)  # jittered 10 Hz
+    poses, t = drive(n=40, speed=12.0, yaw_rate=0.4, times=times)  # 4.8 m/s^2 lateral
+    scene = scene_of(poses, t)
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == []
+    assert all(e.yaw_rate == pytest.approx(0.4) and e.lateral_acceleration == pytest.approx(4.8, rel=1e-3) for e in ev)
+    for k in (0, 17, 38):
+        assert np.allclose(motion_model_guess(scene, k, {k - 1, k + 1}), relative(poses[k], poses[k + 1]), atol=1e-6)
+    scene.edges[20].T = scene.edges[20].T @ from_xyz_rpy(0, 0, 0, 0, 0, 0.5)  # a 0.5 rad jerk of heading
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [20] and ev[20].yaw_rate > VehicleLimits().max_yaw_rate
+
+
+def test_vehicle_limits_from_config():
+    limits = VehicleLimits.from_dict({"max_speed": 20})
+    assert limits.max_speed == 20.0 and limits.max_acceleration == VehicleLimits().max_acceleration
+    poses, t = drive(speed=25.0)
+    ev = kinematic_evidence(scene_of(poses, t), limits)
+    assert all(e.implausible and e.worst == "speed" for e in ev)
+    for bad in ({"max_sped": 20}, {"max_speed": -1}):
+        with pytest.raises(FactError):
+            VehicleLimits.from_dict(bad)
+
+
+LAP = 20  # scans per lap of a circle, radius 10 m
+
+
+def laps(loops):
+    """Three laps of a circle (60 scans), exact odometry, loops (i, i + LAP) for the given i."""
+    poses, t = drive(n=3 * LAP, speed=2 * np.pi * 10 / (LAP * 0.1), yaw_rate=2 * np.pi / (LAP * 0.1))
+    return scene_of(poses, t, loops=[(i, i + LAP) for i in loops])
+
+
+def suspects(ev):
+    return [k for k, e in enumerate(ev) if e is not None and e.suspect]
+
+
+def test_exact_loop_graph_has_zero_cycle_residuals():
+    scene = laps(range(40))
+    cycles = loop_cycles(scene)
+    assert len(cycles) == 40 and all(c.consistent and len(c.path) == LAP for c in cycles)
+    assert max(c.residual_m for c in cycles) < 1e-9 and max(c.residual_rad for c in cycles) < 1e-9
+    assert cycles[0].length == pytest.approx(LAP * 20 * np.sin(np.pi / LAP))  # 20 chords of the 10 m circle
+    ev = cycle_evidence(scene)
+    assert suspects(ev) == [] and all(e is not None and e.inconsistent == 0 for e in ev)
+
+
+def test_a_wrong_odometry_edge_is_localised_by_staggered_loops():
+    scene = laps(range(40))
+    slide(scene, 30, (0, 1.0, 0))  # 1 m sideways
+    ev = cycle_evidence(scene)
+    assert suspects(ev) == [30] and ev[30].tied == 1
+    assert ev[30].cycles == ev[30].inconsistent == LAP and ev[30].min_residual_m == pytest.approx(1.0)
+    assert ev[29].inconsistent > 0 and ev[29].min_residual_m < 1e-9  # on a consistent cycle: cleared
+    loop = [k for k, e in enumerate(scene.edges) if e.key == (15, 35)][0]
+    assert ev[loop].residual_m == pytest.approx(1.0) and ev[loop].share == 1.0 and not ev[loop].suspect
+
+
+def test_sparse_loops_leave_the_wrong_edge_among_its_cycle():
+    scene = laps([0, 20])
+    slide(scene, 30, (0, 1.0, 0))
+    ev = cycle_evidence(scene)
+    cycle = set(range(20, 40)) | {len(scene.edges) - 1}  # odometry 20..39 and loop (20, 40)
+    assert set(suspects(ev)) == cycle and ev[30].tied == 21
+    assert all(ev[k] is None for k in range(40, 59))  # odometry on no cycle
+
+
+def test_a_wrong_loop_edge_is_picked_out_when_other_loops_cover_its_odometry():
+    scene = laps(range(0, 40, 2))
+    loop = [k for k, e in enumerate(scene.edges) if e.key == (10, 30)][0]
+    scene.edges[loop].T = scene.edges[loop].T @ from_xyz_rpy(1.0, 0, 0, 0, 0, 0.02)
+    ev = cycle_evidence(scene)
+    assert suspects(ev) == [loop] and ev[loop].residual_m > 0.9 and ev[loop].tied == 1
+    assert [c.loop for c in loop_cycles(scene) if not c.consistent] == [loop]
+
+
+def test_cycles_from_given_poses_and_a_reversed_loop():
+    scene = laps(range(0, 40, 5))
+    scene.edges.append(Edge(37, 17, relative(scene.poses[37], scene.poses[17]), "loop"))  # target after source
+    slide(scene, 30, (0.5, 0, 0))
+    default = loop_cycles(scene)
+    given = loop_cycles(scene, rechain(scene.poses, scene.edges))
+    assert [c.residual_m for c in given] == pytest.approx([c.residual_m for c in default], abs=1e-9)
+    assert default[-1].residual_m == pytest.approx(0.5) and not default[-1].consistent
+    assert all(c.residual_m < 1e-9 for c in loop_cycles(scene, scene.poses))  # the scene's exact poses
+    with pytest.raises(FactError):
+        loop_cycles(scene, scene.poses[:5])
+
+
+def test_loops_between_unlinked_parts_have_no_cycle():
+    scene = laps([0])
+    del scene.edges[10]  # odometry (10, 11) gone: scans 0 and 20 no longer linked
+    assert loop_cycles(scene) == [] and cycle_evidence(scene) == [None] * len(scene.edges)
