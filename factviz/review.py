@@ -7,8 +7,8 @@ edge that has changed since (another tab applied first) is refused with ``Confli
 Semantics:
 - an edge's score is FACT's verdict on its measurement ``T`` (what ``fact predict`` scores);
 - the map is the pose graph solved from the active (not rejected) edges: re-chained when it has no
-  loop closures, optimised by gtsam Levenberg-Marquardt when it has, with every expert edge (fixed or
-  accepted) a hard constraint. Before any change the map is the scene's own poses;
+  loop closures, optimised by gtsam Levenberg-Marquardt when it has, with every expert edge (fixed,
+  changed or accepted) a hard constraint and the unreviewed loop closures robust (Cauchy kernel). Before any change the map is the scene's own poses;
 - edges whose pose-implied transform the last change moved are ``affected``; ``rescore_affected``
   scores the pair as the map now places it (``map_prediction``), for the background thread;
 - an expert edge keeps its information matrix (it is a hard constraint: only its T matters);

@@ -8,6 +8,7 @@ from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, relative
 from fact.io.scene import Edge, Scan, odometry_edges
 from fact.mapping.posegraph import loop_candidates, optimise_pose_graph, rechain, register_loops
+from fact.mapping.registration import pair_information
 
 
 def test_gtsam_between_error_is_rotation_first_in_source_frame():
@@ -61,6 +62,7 @@ def test_register_loops_corrects_drift_and_rejects_failures(revisit):
     assert [e.key for e in edges] == [(0, 1)] and edges[0].kind == "loop"
     E = invert(relative(gt[0], gt[1])) @ edges[0].T
     assert np.linalg.norm(E[:3, 3]) < 0.02
+    assert np.allclose(edges[0].information, pair_information(scans[1].points, scans[0].points, edges[0].T))
     assert register_loops(scans, drifted, [(0, 1)], "gicp", max_correction_m=0.05, progress=False) == []
 
 
@@ -110,6 +112,16 @@ def test_optimise_recovers_truth_when_the_corrupted_edge_is_weak():
     gt, edges, start = _ring_graph()
     out = optimise_pose_graph(start, edges, edge_weights={(5, 6): 0.0})  # weight 0: edge left out
     assert _position_errors(out, gt).max() < 1e-6
+
+
+@pytest.mark.parametrize("robust", ["cauchy", "none"])
+def test_optimise_ignores_a_common_information_scale(robust):
+    """Only the informations' ratios matter: one factor on all of them changes nothing, kernel included."""
+    gt, edges, start = _ring_graph()
+    scaled = [Edge(e.target, e.source, e.T, e.kind, e.information * 1e4) for e in edges]
+    out = optimise_pose_graph(start, edges, robust=robust)
+    assert np.allclose(optimise_pose_graph(start, scaled, robust=robust), out, atol=1e-8)
+    assert _position_errors(out, gt).max() > 0.01  # the corrupted edge does move the map
 
 
 def test_optimise_hard_edge_wins():

@@ -8,7 +8,15 @@ import pytest
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, invert, rotation_angle, transform_points
-from fact.mapping.registration import adjoint, gicp, icp_point_to_plane, left_to_right_information, register
+from fact.mapping.registration import (
+    adjoint,
+    gicp,
+    icp_point_to_plane,
+    left_to_right_information,
+    pair_information,
+    plane_jacobian,
+    register,
+)
 
 
 def _box_walls(rng, centre, size, yaw, density):
@@ -74,7 +82,7 @@ def _errors(T_true, T_est):
     return float(np.linalg.norm(E[:3, 3])), float(np.rad2deg(rotation_angle(E)))
 
 
-@pytest.mark.parametrize("information", ["open3d", "plane"])
+@pytest.mark.parametrize("information", ["model", "open3d", "plane"])
 def test_icp_point_to_plane_recovers_known_offset(pair, information):
     source, target, delta = pair
     res = icp_point_to_plane(source, target, information=information)
@@ -141,31 +149,86 @@ def test_left_to_right_information_matches_right_jacobian():
     assert np.allclose(left_to_right_information(G_left.T @ G_left, T), J_right.T @ J_right)
 
 
-@pytest.mark.parametrize("method", ["icp_plane", "gicp"])
-def test_information_shows_corridor_degeneracy_in_source_frame(method):
-    """Corridor along world x, source sensor yawed 90 deg: world x is source -y, so rotation-first index 4 (ty) is weak."""
+@pytest.fixture(scope="module")
+def corridor_pair():
+    """Corridor along world x, source sensor yawed 90 deg: world x is the source's -y (rotation-first index 4)."""
     rng = np.random.default_rng(2)
     world = corridor_world(rng)
     P0 = from_xyz_rpy(0, 0, 1.5, 0, 0, 0)
     P1 = from_xyz_rpy(0.3, 0.2, 1.5, 0, 0, np.pi / 2)
-    source, target = make_scan(world, P1, rng), make_scan(world, P0, rng)
-    T_true = invert(P0) @ P1
+    return make_scan(world, P1, rng), make_scan(world, P0, rng), invert(P0) @ P1
+
+
+@pytest.mark.parametrize("method", ["icp_plane", "icp_model", "gicp", "kiss_helper"])
+def test_information_shows_corridor_degeneracy_in_source_frame(corridor_pair, method):
+    """The weak direction is index 4 (ty, the corridor axis in the source frame), whichever way it is computed."""
+    source, target, T_true = corridor_pair
     if method == "gicp":
         info = gicp(source, target, T_true).information
+    elif method == "icp_model":
+        info = icp_point_to_plane(source, target, T_true).information
+    elif method == "kiss_helper":  # what odometry gives kiss-icp's T
+        info = pair_information(source, target, T_true)
     else:
         info = icp_point_to_plane(source, target, T_true, information="plane").information
     d = np.diag(info)
     assert d[4] < 0.02 * min(d[3], d[5])
     assert d[4] < 0.02 * d[:3].min()
+    if method != "icp_plane":
+        w, V = np.linalg.eigh(info)
+        assert abs(V[4, 0]) > 0.99 and w[0] < 0.01 * w[1]  # the weakest direction is the corridor axis
+
+
+def test_information_model_agrees_between_methods(pair):
+    """Same pair: the shared model agrees across methods (the native matrices differed by 60-1000x)."""
+    source, target, _ = pair
+    model = [register(source, target, None, m).information for m in ("icp_p2l", "gicp", "vgicp")]
+    for info in model:
+        assert np.allclose(info, info.T) and np.linalg.eigvalsh(info).min() > 0
+        ratio = np.linalg.eigvalsh(info) / np.linalg.eigvalsh(model[0])
+        assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+        assert np.all(np.abs(np.diag(info) / np.diag(model[0]) - 1) < 0.5)
+    native_icp = icp_point_to_plane(source, target, information="open3d").information
+    native_gicp = gicp(source, target, information="small_gicp").information
+    assert np.median(np.diag(native_gicp) / np.diag(native_icp)) > 20  # the disagreement being fixed
+    # Scale: the translation standard deviation the model implies on this 15k-point pair (see INFO_SIGMA_M).
+    std_t = np.sqrt(np.diag(np.linalg.inv(model[0]))[3:])
+    assert np.all((std_t > 2e-4) & (std_t < 5e-3))
+
+
+def test_plane_jacobian_is_rotation_first_right_perturbation():
+    """Rows of plane_jacobian are d(n . (T Exp(xi) s - q))/d xi for gtsam's rotation-first Expmap."""
+    import gtsam
+
+    rng = np.random.default_rng(3)
+    T = from_xyz_rpy(1.0, -2.0, 0.5, 0.2, -0.1, 0.8)
+    s = rng.normal(size=(5, 3)) * 5
+    n = rng.normal(size=(5, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    J = plane_jacobian(s, n, T[:3, :3])
+    h = 1e-6
+    for k in range(6):
+        xi = np.zeros(6)
+        xi[k] = h
+        Tp, Tm = T @ gtsam.Pose3.Expmap(xi).matrix(), T @ gtsam.Pose3.Expmap(-xi).matrix()
+        num = np.einsum("ij,ij->i", n, transform_points(Tp, s) - transform_points(Tm, s)) / (2 * h)
+        assert np.allclose(J[:, k], num, atol=1e-5)
+
+
+def test_pair_information_without_overlap_is_zero(pair):
+    source, target, _ = pair
+    assert np.array_equal(pair_information(source, target, from_xyz_rpy(500, 0, 0, 0, 0, 0)), np.zeros((6, 6)))
+    with pytest.raises(FactError):
+        pair_information(source[:5], target, np.eye(4))
 
 
 def test_open3d_information_is_blind_to_degeneracy():
-    """Documents why 'plane' exists: Open3D's translation block is (correspondences) x I even in a corridor."""
+    """Documents why the model is point-to-plane: Open3D's translation block is (correspondences) x I in a corridor."""
     rng = np.random.default_rng(2)
     world = corridor_world(rng)
     P0 = from_xyz_rpy(0, 0, 1.5, 0, 0, 0)
     source, target = make_scan(world, P0, rng), make_scan(world, P0, rng)
-    res = icp_point_to_plane(source, target)
+    res = icp_point_to_plane(source, target, information="open3d")  # no longer the default
     d = np.diag(res.information)
     assert d[3] == pytest.approx(d[4], rel=1e-6) and d[3] == pytest.approx(d[5], rel=1e-6)
 
@@ -178,3 +241,7 @@ def test_bad_input_raises():
         gicp(np.zeros((100, 2)), pts)
     with pytest.raises(FactError):
         register(pts, pts, method="ndt")
+    with pytest.raises(FactError):
+        icp_point_to_plane(pts, pts, information="hessian")
+    with pytest.raises(FactError):
+        gicp(pts, pts, information="open3d")

@@ -11,7 +11,14 @@ from tqdm import tqdm
 from fact.errors import FactError
 from fact.geometry import invert
 from fact.io.scene import Edge, Odometry, Scan
-from fact.mapping.registration import COARSE, COARSE_FIRST_MAX_CORR, RegResult, crop_range, register
+from fact.mapping.registration import (
+    COARSE,
+    COARSE_FIRST_MAX_CORR,
+    RegResult,
+    crop_range,
+    pair_information,
+    register,
+)
 from fact.sensors import SensorModel
 
 OdometryMethod = Literal["icp_p2l", "gicp", "vgicp", "kiss"]
@@ -38,7 +45,7 @@ def _chained(
         guess = rel[-1] if (init == "constant_velocity" and rel) else np.eye(4)
         if coarse:
             wide = {**COARSE, "max_corr": COARSE_FIRST_MAX_CORR} if not rel else COARSE
-            guess = register(source, target, guess, "gicp", **wide).T
+            guess = register(source, target, guess, "gicp", **wide, information="small_gicp").T
         res = register(source, target, guess, method, **reg_kw)
         rel.append(res.T)
         results.append(res)
@@ -84,7 +91,7 @@ def estimate_odometry(
     Pair (k-1, k) registers scan k into scan k-1 from the previous relative motion ('constant_velocity') or
     identity, refined first by a coarse GICP stage unless ``coarse`` is False; extra keywords go to the
     registration function, over ``ODOMETRY_DEFAULTS``. 'kiss' runs kiss-icp's scan-to-map pipeline (its own motion model; ``init`` is ignored) and reports results without
-    quality numbers (NaN) and with identity information.
+    quality numbers (NaN) and with the shared information model (registration.pair_information).
     """
     if len(scans) == 0:
         raise FactError("odometry needs at least one scan")
@@ -97,7 +104,9 @@ def estimate_odometry(
         if method == "kiss":
             rel = _kiss(scans, sensor, bar, **reg_kw)
             nan = float("nan")
-            results = [RegResult(T, nan, nan, np.eye(6), "kiss") for T in rel]
+            clouds = [crop_range(s.points, sensor) for s in scans]
+            results = [RegResult(T, nan, nan, pair_information(clouds[k + 1], clouds[k], T), "kiss")
+                       for k, T in enumerate(rel)]  # fmt: skip
         else:
             reg_kw = {**ODOMETRY_DEFAULTS.get(method, {}), **reg_kw}
             rel, results = _chained(scans, sensor, method, init, bar, reg_kw, coarse)

@@ -5,6 +5,11 @@ Every method returns a ``RegResult`` whose ``T`` is ``T_target_source`` and whos
 ``T exp(xi)``. That is the tangent gtsam's ``BetweenFactorPose3`` uses for an edge ``T_i_j`` (and g2o's,
 up to its translation-first order), so the matrix can go into the pose graph unchanged.
 
+By default that information is the ONE model of ``pair_information``, computed from the pair's clouds at
+the final T whatever the method (kiss-icp odometry calls it too), so that edges of every method weigh
+alike in the pose graph. The methods' own matrices stay available (``information=`` 'open3d' / 'plane' /
+'small_gicp'): on one test pair Open3D's and small_gicp's differ by 60-1150x per diagonal entry.
+
 Verified orders (tests/test_registration.py):
 - Open3D ``get_information_matrix_from_point_clouds`` is rotation-first but for the LEFT perturbation
   ``exp(xi) T`` about the target origin (it linearises at the target points); we convert it with the adjoint.
@@ -19,12 +24,15 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from fact.errors import FactError
+from fact.mapping.degeneracy import MIN_PLANARITY
 from fact.sensors import SensorModel
 
 RegMethod = Literal["icp_p2l", "gicp", "vgicp"]
-IcpInformation = Literal["open3d", "plane"]
+IcpInformation = Literal["model", "open3d", "plane"]
+GicpInformation = Literal["model", "small_gicp"]
 
 
 @dataclass
@@ -75,6 +83,81 @@ def _init(init: np.ndarray | None) -> np.ndarray:
     return np.eye(4) if init is None else np.asarray(init, dtype=np.float64)
 
 
+# The information model shared by every registration method (``pair_information``). Why point-to-plane:
+# the residual that lidar noise perturbs on the surfaces that make up a street is the distance along the
+# surface normal, and the Gauss-Newton Hessian of that residual is what shows degeneracy (no normal along a
+# corridor: no information along it). Point-to-point information (Open3D's) is count x I, blind to it;
+# small_gicp's Hessian is a GICP one whose scale follows its covariance regularisation (normal eigenvalue
+# 1e-3 of the in-plane ones) and the method's voxel size, not a unit, so methods and settings disagreed.
+# Here both clouds are first reduced to INFO_VOXEL centroids: where a cloud holds more than one point per
+# voxel the count follows the overlapping surface area, not the sensor's density, and never the method's
+# own downsampling or correspondence distance. Correspondences are the nearest target centroids within
+# INFO_MAX_CORR of the aligned source centroids whose target neighbourhood is planar, and the Hessian is
+# divided by INFO_SIGMA_M^2, a nominal point-to-plane residual standard deviation per correspondence.
+# Units: 1/m^2 (translation), 1/rad^2 (rotation), 1/(m rad) between. Correspondences count as independent,
+# so the absolute value is over-confident (a 15k-point scan pair says 1-2 mm); ratios between edges are
+# what it is for (the pose graph sets the common scale: EDGE_SIGMA_M in posegraph.py).
+INFO_VOXEL = 0.25  # m, the centroid grid of both clouds
+INFO_MAX_CORR = 0.5  # m, centroid to centroid: two centroids of one surface lie up to ~a voxel apart
+INFO_NEIGHBOURS = 12  # target centroids per normal (~0.5 m neighbourhoods at INFO_VOXEL)
+INFO_SIGMA_M = 0.05  # m, nominal point-to-plane residual of one centroid correspondence
+
+
+def _voxel_centroids(points: np.ndarray, voxel: float) -> np.ndarray:
+    keys = np.floor(points / voxel).astype(np.int64)
+    keys -= keys.min(0)
+    dims = keys.max(0) + 1
+    _, inv, counts = np.unique((keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2],
+                               return_inverse=True, return_counts=True)  # fmt: skip
+    sums = np.stack([np.bincount(inv.ravel(), weights=points[:, d], minlength=len(counts)) for d in range(3)], 1)
+    return sums / counts[:, None]
+
+
+def _planar_normals(points: np.ndarray) -> tuple[cKDTree, np.ndarray, np.ndarray]:
+    """k-d tree, unit normals and a planar mask of points (neighbourhood covariance, degeneracy.py's test)."""
+    tree = cKDTree(points)
+    k = min(INFO_NEIGHBOURS, len(points))
+    if k < 3:
+        return tree, np.zeros((len(points), 3)), np.zeros(len(points), bool)
+    _, nn = tree.query(points, k)
+    q = points[nn] - points[nn].mean(1, keepdims=True)
+    w, v = np.linalg.eigh(np.einsum("nki,nkj->nij", q, q))
+    planar = (w[:, 1] - w[:, 0]) > MIN_PLANARITY * np.maximum(w[:, 2], 1e-12)
+    return tree, v[:, :, 0], planar
+
+
+def plane_jacobian(source: np.ndarray, normals: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Rows d(n . (T exp(xi) s - q)) / d xi, rotation-first: ``[s x R^T n, R^T n]`` per source point s."""
+    m = normals @ R  # R^T n, the target normal in the source frame
+    return np.hstack([np.cross(source, m), m])
+
+
+def pair_information(
+    source_pts: np.ndarray,
+    target_pts: np.ndarray,
+    T: np.ndarray,
+    *,
+    voxel: float = INFO_VOXEL,
+    max_corr: float = INFO_MAX_CORR,
+    sigma: float = INFO_SIGMA_M,
+) -> np.ndarray:
+    """The edge information of the pair at T = T_target_source: 6x6, rotation-first, right perturbation.
+
+    The point-to-plane Gauss-Newton Hessian over centroid correspondences divided by sigma^2 (see
+    INFO_SIGMA_M); symmetric positive semi-definite, zero when nothing planar overlaps.
+    """
+    T = np.asarray(T, dtype=np.float64)
+    src = _voxel_centroids(_checked(source_pts, "source"), voxel)
+    tgt = _voxel_centroids(_checked(target_pts, "target"), voxel)
+    tree, normals, planar = _planar_normals(tgt)
+    d, idx = tree.query(src @ T[:3, :3].T + T[:3, 3], distance_upper_bound=max_corr)
+    hit = np.isfinite(d)
+    hit[hit] = planar[idx[hit]]
+    a = plane_jacobian(src[hit], normals[idx[hit]], T[:3, :3])
+    info = a.T @ a / sigma**2
+    return 0.5 * (info + info.T)
+
+
 def _plane_information(src_aligned: np.ndarray, normals: np.ndarray, corr: np.ndarray) -> np.ndarray:
     """Point-to-plane Gauss-Newton information, rotation-first, left perturbation in the target frame."""
     p, n = src_aligned[corr[:, 0]], normals[corr[:, 1]]
@@ -92,15 +175,19 @@ def icp_point_to_plane(
     normal_max_nn: int = 175,
     max_iter: int = 30,
     voxel: float | None = None,
-    information: IcpInformation = "open3d",
+    information: IcpInformation = "model",
 ) -> RegResult:
     """Open3D point-to-plane ICP with the paper's settings (target normals r=2 m / 175 nn, 0.1 m correspondences).
 
-    ``voxel`` downsamples both clouds first (None = paper behaviour). ``information='open3d'`` uses
-    Open3D's point-to-point information matrix; ``'plane'`` the point-to-plane one, which shows degeneracy.
+    ``voxel`` downsamples both clouds first (None = paper behaviour). ``information='model'`` is the
+    shared model (``pair_information``); ``'open3d'`` Open3D's point-to-point information matrix;
+    ``'plane'`` the point-to-plane one over ICP's own correspondences (Open3D normals, not comparable
+    between methods).
     """
     import open3d as o3d
 
+    if information not in ("model", "open3d", "plane"):
+        raise FactError(f"unknown ICP information {information!r}; choose 'model', 'open3d' or 'plane'")
     reg = o3d.pipelines.registration
     src, tgt = o3d.geometry.PointCloud(), o3d.geometry.PointCloud()
     src.points = o3d.utility.Vector3dVector(_checked(source_pts, "source"))
@@ -117,19 +204,20 @@ def icp_point_to_plane(
         reg.ICPConvergenceCriteria(max_iteration=max_iter),
     )
     T = np.array(res.transformation)
-    if information == "open3d":
+    if information == "model":
+        info = pair_information(source_pts, target_pts, T)
+    elif information == "open3d":
         info_left = np.array(reg.get_information_matrix_from_point_clouds(src, tgt, max_corr, T))
-    elif information == "plane":
-        corr = np.asarray(res.correspondence_set)
-        src_aligned = np.asarray(src.points) @ T[:3, :3].T + T[:3, 3]
-        info_left = _plane_information(src_aligned, np.asarray(tgt.normals), corr.reshape(-1, 2))
+        info = left_to_right_information(info_left, T)
     else:
-        raise FactError(f"unknown ICP information {information!r}; choose 'open3d' or 'plane'")
+        corr = np.asarray(res.correspondence_set).reshape(-1, 2)
+        src_aligned = np.asarray(src.points) @ T[:3, :3].T + T[:3, 3]
+        info = left_to_right_information(_plane_information(src_aligned, np.asarray(tgt.normals), corr), T)
     return RegResult(
         T=T,
         fitness=float(res.fitness),
         inlier_rmse=float(res.inlier_rmse),
-        information=left_to_right_information(info_left, T),
+        information=info,
         method="icp_p2l",
         num_inliers=len(res.correspondence_set),
     )
@@ -158,15 +246,20 @@ def gicp(
     num_neighbors: int = 20,
     max_iter: int = 30,
     num_threads: int = 2,
+    information: GicpInformation = "model",
 ) -> RegResult:
     """small_gicp GICP (k-d tree correspondences) or VGICP (Gaussian voxel map) after a ``voxel`` downsample.
 
     Fitness and inlier RMSE are measured like Open3D's: nearest target neighbour within ``max_corr``.
+    ``information='model'`` is the shared model (``pair_information``); ``'small_gicp'`` the method's
+    own Hessian (free: for stages whose information nobody reads).
     """
     import small_gicp
 
     if method not in ("gicp", "vgicp"):
         raise FactError(f"unknown GICP method {method!r}; choose 'gicp' or 'vgicp'")
+    if information not in ("model", "small_gicp"):
+        raise FactError(f"unknown GICP information {information!r}; choose 'model' or 'small_gicp'")
     source, _ = _gicp_cloud(_checked(source_pts, "source"), voxel, num_neighbors, num_threads)
     target, target_tree = _gicp_cloud(_checked(target_pts, "target"), voxel, num_neighbors, num_threads)
     common = dict(max_correspondence_distance=max_corr, num_threads=num_threads, max_iterations=max_iter)
@@ -186,7 +279,7 @@ def gicp(
         T=T,
         fitness=float(len(inl) / len(src)),
         inlier_rmse=float(np.sqrt(inl.mean())) if len(inl) else float("inf"),
-        information=0.5 * (H + H.T),
+        information=pair_information(source_pts, target_pts, T) if information == "model" else 0.5 * (H + H.T),
         method=method,
         converged=bool(res.converged),
         iterations=int(res.iterations),
@@ -224,6 +317,7 @@ FINE = {"voxel": 0.1, "max_corr": 0.3}
 
 def reregister(source: np.ndarray, target: np.ndarray, init: np.ndarray, *, coarse: bool = False) -> RegResult:
     """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported)."""
-    guess = register(source, target, init, "gicp", **COARSE).T if coarse else init
-    guess = register(source, target, guess, "gicp").T
+    quick = {"information": "small_gicp"}  # the stages before the last: only their T is used
+    guess = register(source, target, init, "gicp", **COARSE, **quick).T if coarse else init
+    guess = register(source, target, guess, "gicp", **quick).T
     return register(source, target, guess, "gicp", **FINE)
