@@ -45,6 +45,9 @@ class Entry:
     time: str = ""
     client: str = ""
     note: str = ""
+    # per edge (parallel to edges, or empty): the weak axis (target frame) whose translation a repair took from the
+    # motion model; the graph then has no information from the edge along it
+    weak_axes: list[list[float] | None] = field(default_factory=list)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), separators=(",", ":"))

@@ -41,6 +41,7 @@ from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 Status = Literal["unreviewed", "accepted", "fixed", "changed", "rejected"]
 RegisterMethod = Literal["gicp", "icp_p2l"]
 MOVED_M = 0.01  # an implied transform moved by more than this (translation + 10 m x angle) is affected
+WEAK_AXIS_KEEP = 1e-6  # of an expert edge's information along a weak axis: x the hard scale, about a normal edge's
 
 
 class Conflict(FactError):
@@ -89,6 +90,7 @@ class Proposal:
     improves: bool = False  # FACT scores it better than the measurement (fact.repair.improves)
     candidates: list = field(default_factory=list)  # repair: fact.repair.Verdict of every candidate, best first
     note: str = ""  # e.g. the weak axis whose translation the motion model gave
+    weak_axis: tuple[float, float, float] | None = None  # that axis (target frame): the graph decides along it
 
 
 class NoImprovement(FactError):
@@ -293,7 +295,7 @@ class Review:
                             candidates=r.verdicts, note=note)  # fmt: skip
         c = best.candidate
         return Proposal(k, "repair", c.T, best.prediction, rev, fitness_after=c.fitness, method=c.source,
-                        improves=r.improves, candidates=r.verdicts, note=note)  # fmt: skip
+                        improves=r.improves, candidates=r.verdicts, note=note, weak_axis=r.weak_axis)  # fmt: skip
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
@@ -325,8 +327,8 @@ class Review:
                                     f"({_describe(self.states[k].prediction)} now, "
                                     f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
             status = "fixed" if better else "changed"
-            return self._commit(proposal.action, {k: (proposal.T, proposal.prediction, status)}, client,
-                                note=proposal.method)  # fmt: skip
+            change = (proposal.T, proposal.prediction, status, proposal.weak_axis)
+            return self._commit(proposal.action, {k: change}, client, note=proposal.method)
 
     def accept(self, k: int, client: str = "", revision: int | None = None) -> Entry:
         """Mark edge k correct as it is (reviewed; a hard constraint from now on)."""
@@ -391,7 +393,7 @@ class Review:
                     r = repair_edge(self.predictor, self.scene, e, before=self.states[k].prediction, motion=motion)
                     if r.improves:
                         T_now[k] = r.best.candidate.T
-                        changes[k] = (T_now[k], r.best.prediction, "fixed")
+                        changes[k] = (T_now[k], r.best.prediction, "fixed", r.weak_axis)
                         improved = True
                         unchanged.discard(k)
                     elif all(_same_pose(v.candidate.T, e.T) for v in r.verdicts):
@@ -490,18 +492,25 @@ class Review:
         return self._seq
 
     def _commit(self, action: str, changes: dict, client: str, note: str = "") -> Entry:
+        """Apply changes {k: (T, prediction, status[, weak axis])} as one journalled, undoable step."""
+        from fact.mapping.candidates import information_without_axis
+
         before = {k: replace(self.states[k]) for k in changes}
-        after = {}
-        for k, (T, pred, status) in changes.items():
-            s = before[k]
-            after[k] = replace(s, edge=replace(s.edge, T=np.array(T, dtype=np.float64)), prediction=pred,
-                               status=status, revision=s.revision + 1, action=action)  # fmt: skip
+        after, axes = {}, {}
+        for k, (T, pred, status, *weak) in changes.items():
+            s, T = before[k], np.array(T, dtype=np.float64)
+            axes[k] = weak[0] if weak and weak[0] is not None else None
+            info = s.edge.information if axes[k] is None else information_without_axis(
+                s.edge.information, T, np.asarray(axes[k]), keep=WEAK_AXIS_KEEP)  # fmt: skip
+            after[k] = replace(s, edge=replace(s.edge, T=T, information=info), prediction=pred, status=status,
+                               revision=s.revision + 1, action=action)  # fmt: skip
         keys = list(changes)
         entry = Entry(
             self._next_seq(), action, [self.states[k].edge.key for k in keys],
             [matrix(before[k].edge.T) for k in keys], [matrix(after[k].edge.T) for k in keys],
             [_probs(before[k].prediction) for k in keys], [_probs(after[k].prediction) for k in keys],
             client=client, note=note,
+            weak_axes=[None if axes[k] is None else list(map(float, axes[k])) for k in keys] if any(axes.values()) else [],
         )  # fmt: skip
         self._log(entry)  # on disk before the state changes: a crash loses nothing applied
         self._done.append(_Change(entry, before, after))
@@ -559,7 +568,8 @@ class Review:
                     self.redo()
                     continue
                 changes = {}
-                for key, T, probs in zip(en.edges, en.T_after, en.scores_after):
+                axes = en.weak_axes or [None] * len(en.edges)
+                for key, T, probs, axis in zip(en.edges, en.T_after, en.scores_after, axes):
                     k = self.index.get(tuple(key))
                     if k is None:
                         raise FactError(f"journal entry {n} names edge {tuple(key)}, not in this scene",
@@ -569,7 +579,7 @@ class Review:
                     status = {"accept": "accepted", "reject": "rejected"}.get(en.action)
                     if status is None:  # an applied measurement: fixed only if FACT scored it better
                         status = "fixed" if self._improves(k, pred) or en.note == "gt" else "changed"
-                    changes[k] = (np.asarray(T, dtype=np.float64), pred, status)
+                    changes[k] = (np.asarray(T, dtype=np.float64), pred, status, axis)
                 self._commit(en.action, changes, en.client, en.note)
                 self._done[-1].entry = en
         finally:

@@ -100,3 +100,35 @@ def test_fix_every_flagged_edge_repairs_a_run_of_bad_edges(drive, tmp_path):
     assert [s.status for s in again.states] == [s.status for s in r.states]
     again.redo()
     assert again.states[1].status == "fixed"
+
+
+def test_a_weak_axis_repair_leaves_that_axis_to_the_graph(drive, tmp_path):
+    from fact.mapping.degeneracy import Constraint
+    from factviz.review import WEAK_AXIS_KEEP
+
+    save_scene(drive, tmp_path / "s")
+    scene = load_scene(tmp_path / "s")
+    scene.gt_poses = drive.gt_poses
+    r = _review(scene, {2: from_xyz_rpy(0.6, 0.0, 0.0, 0.0, 0.0, 0.0)}, root=tmp_path / "s")
+    for k, e in enumerate(r.states):  # an information that constrains every direction alike
+        e.edge.information = np.eye(6) * 100.0
+    axis = np.array([1.0, 0.0, 0.0])
+    scene.constraints[2] = Constraint(0.001, tuple(axis))  # scan 2 as if in a corridor along its x
+    p = r.propose_repair(2)
+    assert p.weak_axis == tuple(axis) and p.improves and "weak axis" in p.note
+    assert p.T[0, 3] == pytest.approx(r._motion_guess(2, {2})[0, 3], abs=1e-9)  # along the axis: the motion model
+    r.apply(p)
+    info = r.states[2].edge.information
+    b = p.T[:3, :3].T @ axis
+    assert np.r_[0, 0, 0, b] @ info @ np.r_[0, 0, 0, b] == pytest.approx(100.0 * WEAK_AXIS_KEEP)
+    line = json.loads((tmp_path / "s" / JOURNAL_NAME).read_text().splitlines()[-1])
+    assert line["weak_axes"] == [list(axis)]
+    again = Review(r.scene, [s.prediction for s in r.original], predictor=r.predictor, root=tmp_path / "s")
+    for k, e in enumerate(again.states):
+        if k != 2:
+            assert np.array_equal(e.edge.information, r.scene.edges[k].information)
+    assert np.allclose(again.states[2].edge.T, p.T)
+    along = np.r_[0, 0, 0, b]
+    assert along @ again.states[2].edge.information @ along == pytest.approx(
+        WEAK_AXIS_KEEP * along @ r.scene.edges[2].information @ along
+    )  # replayed from the journal: the scene's own information, the axis taken out again

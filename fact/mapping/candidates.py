@@ -102,10 +102,11 @@ def keep_along_axis(T: np.ndarray, T_reference: np.ndarray, axis: np.ndarray) ->
     return out
 
 
-def information_without_axis(information: np.ndarray, T: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """A 6x6 information (rotation-first, right perturbation in the source frame) with no information on the
-    translation along ``axis`` (unit, target frame), so that the pose graph decides that component."""
+def information_without_axis(information: np.ndarray, T: np.ndarray, axis: np.ndarray, keep: float = 0.0) -> np.ndarray:
+    """A 6x6 information (rotation-first, right perturbation in the source frame) with only ``keep`` of its
+    information on the translation along ``axis`` (unit, target frame), so that the pose graph decides that
+    component (a small ``keep`` keeps the graph well posed where nothing else constrains it)."""
     b = T[:3, :3].T @ (np.asarray(axis, np.float64) / np.linalg.norm(axis))  # the axis in the source frame
     P = np.eye(6)
-    P[3:, 3:] -= np.outer(b, b)
+    P[3:, 3:] -= (1.0 - np.sqrt(keep)) * np.outer(b, b)
     return P.T @ np.asarray(information, np.float64) @ P
