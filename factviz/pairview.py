@@ -65,6 +65,29 @@ def _describe(p: EdgePrediction | None) -> str:
     return "unscored" if p is None else f"I{p.predicted_class}"
 
 
+def evidence_lines(kin, cyc) -> list[str]:
+    """The graph's evidence on an edge (fact.mapping.evidence): the motion it implies, the loops through it."""
+    out = []
+    if kin is not None:
+        acc = "" if kin.acceleration is None else f", {kin.acceleration:.1f} m/s² off its neighbours"
+        line = (f"Motion ({kin.time_source}, {kin.dt:.2f} s): {kin.speed:.1f} m/s{acc}, yaw {kin.yaw_rate:.2f} rad/s, "
+                f"lateral {kin.lateral_acceleration:.1f} m/s²")  # fmt: skip
+        if kin.implausible:
+            line = (
+                f"⚠ **Implausible motion**: {kin.worst.replace('_', ' ')} {kin.ratio:.1f}x the vehicle's limit · "
+                + line
+            )
+        out.append(line)
+    if cyc is not None and cyc.cycles:
+        own = "" if cyc.residual_m is None else f"; its own cycle closes to {cyc.residual_m:.2f} m"
+        line = (f"Loops: {cyc.cycles} cycles through it, {cyc.inconsistent} inconsistent (smallest residual "
+                f"{cyc.min_residual_m:.2f} m){own}")  # fmt: skip
+        if cyc.suspect:
+            line = f"⚠ **Loops point here** (one of {cyc.tied}) · " + line
+        out.append(line)
+    return out
+
+
 def _candidate_row(v) -> str:
     """One row of the candidates table: a fact.repair.Verdict."""
     c, p = v.candidate, v.prediction
@@ -212,6 +235,7 @@ class PairPanel:
             axis = ", ".join(f"{x:.2f}" for x in c.axis)
             lines.append(f"⚠ **Weakly constrained** along ({axis}) in scan {e.target}'s frame (share {c.share:.3f}): "
                          "a slide along it looks aligned to this check and to re-registration")  # fmt: skip
+        lines += evidence_lines(self.review.kinematics[self.k], self.review.cycles[self.k])
         eps = self.review.true_epsilon(self.k)
         if eps is not None:
             lines.append(f"**Ground truth (simulation only):** true ε {eps:.3f} m → class I{pcr_class(eps)}")

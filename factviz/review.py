@@ -35,6 +35,7 @@ from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import EdgePrediction, Predictor, summarise
+from fact.triage import flags, priority
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
 # fixed: applied and FACT scores it better than before; changed: applied on the expert's word though FACT does not
@@ -161,6 +162,7 @@ class Review:
         self._undone: list[_Change] = []
         self._seq = 0
         self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
+        self._evidence()
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
         if self.journal is not None:
             self._replay(self.journal.read())
@@ -189,10 +191,23 @@ class Review:
     def unscored(self) -> list[int]:
         return [k for k, s in enumerate(self.states) if s.prediction is None and s.active]
 
-    def priority(self, k: int) -> tuple[float, float]:
-        """Sort key, larger is worse: P(class >= 3), then the expected error."""
-        p = self.states[k].prediction
-        return (-1.0, -1.0) if p is None else (p.p_bad, p.expected_error_m)
+    def priority(self, k: int) -> tuple[float, ...]:
+        """Sort key, larger is worse: FACT and the graph's evidence together (fact.triage.priority)."""
+        return priority(self.states[k].prediction, self.kinematics[k], self.cycles[k])
+
+    def flags(self, k: int) -> tuple[str, ...]:
+        """What flags edge k: "fact", "kinematics", "cycles" (fact.triage.flags)."""
+        return flags(self.states[k].prediction, self.kinematics[k], self.cycles[k])
+
+    def _evidence(self) -> None:
+        """Kinematic and cycle evidence of the edges as they are measured now (fact.mapping.evidence)."""
+        from fact.mapping.evidence import VehicleLimits, cycle_evidence, kinematic_evidence
+
+        edges = [s.edge for s in self.states]
+        limits = VehicleLimits.from_dict(self.scene.meta.get("vehicle"))
+        self.kinematics = kinematic_evidence(self.scene, limits, edges=edges)
+        active = [s.active for s in self.states]
+        self.cycles = [c if ok else None for c, ok in zip(cycle_evidence(self.scene, edges=edges), active)]
 
     def queue(
         self,
@@ -201,9 +216,11 @@ class Review:
         min_confidence: float = 0.0,
         kinds: set[str] | None = None,
         reviewed: bool | None = None,
+        suspects: bool = False,
     ) -> list[int]:
         """Edge indices, worst first, through the filters (confidence = probability of the predicted class;
-        reviewed = settled: an applied edge that is still flagged counts as not reviewed)."""
+        reviewed = settled: an applied edge that is still flagged counts as not reviewed; suspects: only edges that
+        FACT, kinematics or the loops flag)."""
         out = []
         for k, s in enumerate(self.states):
             p = s.prediction
@@ -214,6 +231,8 @@ class Review:
             if kinds is not None and s.edge.kind not in kinds:
                 continue
             if reviewed is not None and s.settled != reviewed:
+                continue
+            if suspects and not self.flags(k):
                 continue
             out.append(k)
         return sorted(out, key=self.priority, reverse=True)
@@ -530,9 +549,10 @@ class Review:
         self._notify()
 
     def _recompute(self) -> None:
-        """Solve the map from the active edges; mark the edges whose implied transform moved."""
+        """Solve the map from the active edges; mark the edges whose implied transform moved; redo the evidence."""
         from fact.mapping.posegraph import optimise_pose_graph, rechain
 
+        self._evidence()
         old = self.poses
         if not self._done:
             new = np.array(self.scene.poses, dtype=np.float64)

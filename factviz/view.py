@@ -29,6 +29,7 @@ from factviz.review import flagged
 
 MAP_COLOURS = ("height", "scan", "class of incoming edge")
 REVIEWED = {"all": None, "unreviewed": False, "reviewed": True}
+SUSPECTS = {"all edges": False, "suspects only": True}  # suspects: flagged by FACT, kinematics or the loops
 EDGE_RADIUS = {"odometry": 1.0, "loop": 0.7, "rejected": 0.4}  # x the scene's edge scale
 INSPECT_SCALE = 0.12  # thinner edges while a pair is open
 POINT_SIZE_M = 0.18
@@ -44,7 +45,8 @@ def queue_label(rank: int, k: int, review) -> str:
     score = "unscored" if p is None else f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}"
     still = ", still flagged" if s.status in ("fixed", "changed") and not s.settled else ""
     status = "" if s.status == "unreviewed" else f" [{s.status}{still}]"
-    return f"{rank + 1}. {s.edge.target}→{s.edge.source} {s.edge.kind} {score}{status}"
+    evidence = "".join(f" ⚠{f}" for f in review.flags(k) if f != "fact")
+    return f"{rank + 1}. {s.edge.target}→{s.edge.source} {s.edge.kind} {score}{evidence}{status}"
 
 
 class ClientView:
@@ -114,8 +116,10 @@ class ClientView:
             self.min_conf = gui.add_slider("Min confidence", 0.0, 1.0, 0.05, 0.0)
             self.kind_boxes = {kind: gui.add_checkbox(kind, True) for kind in ("odometry", "loop")}
             self.reviewed_dd = gui.add_dropdown("Reviewed", tuple(REVIEWED), initial_value="all")
+            self.suspects_dd = gui.add_dropdown("Suspects", tuple(SUSPECTS), initial_value="all edges",
+                                                hint="flagged by FACT, by implausible motion or by the loops")  # fmt: skip
         for h in (self.colour_dd, self.show_axes, self.map_with_pair, self.show_opened, self.min_conf,
-                  self.reviewed_dd, *self.class_boxes, *self.kind_boxes.values()):  # fmt: skip
+                  self.reviewed_dd, self.suspects_dd, *self.class_boxes, *self.kind_boxes.values()):  # fmt: skip
             h.on_update(lambda e: self.refresh() if e.client is not None else None)
 
     def _build_legend(self) -> None:
@@ -222,7 +226,7 @@ class ClientView:
         kinds = {kind for kind, cb in self.kind_boxes.items() if cb.value}
         return {"classes": None if len(classes) == N_CLASSES else classes, "min_confidence": float(self.min_conf.value),
                 "kinds": None if len(kinds) == len(self.kind_boxes) else kinds,
-                "reviewed": REVIEWED[self.reviewed_dd.value]}  # fmt: skip
+                "reviewed": REVIEWED[self.reviewed_dd.value], "suspects": SUSPECTS[self.suspects_dd.value]}  # fmt: skip
 
     def _edge_geometry(self, poses: np.ndarray):
         """Instances (wxyz, position, scale, colour) of the edges through the filters; sets the queue."""
@@ -290,11 +294,15 @@ class ClientView:
         self.queue_dd.options = (NO_CHOICE, *labels)
         self.queue_dd.value = current
         n_flagged = sum(1 for k in q if flagged(r.states[k].prediction))
+        n_other = sum(1 for k in q if r.flags(k) and not flagged(r.states[k].prediction))
         rows = [f"| {n + 1} | {r.states[k].edge.target}→{r.states[k].edge.source} | {r.states[k].edge.kind} | "
-                f"{_cell(r.states[k].prediction)} | {r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
+                f"{_cell(r.states[k].prediction)} | {' '.join(f for f in r.flags(k) if f != 'fact')} | "
+                f"{r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
         self.queue_md.content = (
-            f"{len(q)} edges through the filters, {n_flagged} flagged (I3–I4), worst first\n\n"
-            "| # | edge | kind | class · P(≥I3) · H | status |\n|---|---|---|---|---|\n" + "\n".join(rows)
+            f"{len(q)} edges through the filters, {n_flagged} flagged by FACT (I3–I4) and {n_other} by the graph's "
+            "evidence only, worst first (FACT and evidence together)\n\n"
+            "| # | edge | kind | class · P(≥I3) · H | evidence | status |\n|---|---|---|---|---|---|\n"
+            + "\n".join(rows)
         )
 
     # ---- events ------------------------------------------------------------------------------------

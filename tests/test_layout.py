@@ -22,7 +22,7 @@ STAGES = (
     ("fact.features", "fact.mapping"),
     ("fact.sim",),
     ("fact.learn",),
-    ("fact.predict", "fact.repair"),
+    ("fact.predict", "fact.repair", "fact.triage"),
     ("fact.eval",),
     ("fact.cli",),
 )

@@ -31,7 +31,7 @@ def _scene(loop: bool = True) -> Scene:
     poses[0] = gt[0]
     for e in edges[: n - 1]:
         poses[e.source] = poses[e.target] @ e.T
-    return Scene(scans, poses, edges, HDL32E, gt_poses=gt, name="r")
+    return Scene(scans, poses, edges, HDL32E, gt_poses=gt, name="r", timestamps=0.25 * np.arange(n))  # 8 m/s
 
 
 def _preds(scene: Scene):
