@@ -110,7 +110,7 @@ def test_a_weak_axis_repair_leaves_that_axis_to_the_graph(drive, tmp_path):
     scene = load_scene(tmp_path / "s")
     scene.gt_poses = drive.gt_poses
     r = _review(scene, {2: from_xyz_rpy(0.6, 0.0, 0.0, 0.0, 0.0, 0.0)}, root=tmp_path / "s")
-    for k, e in enumerate(r.states):  # an information that constrains every direction alike
+    for e in r.states:  # an information that constrains every direction alike
         e.edge.information = np.eye(6) * 100.0
     axis = np.array([1.0, 0.0, 0.0])
     scene.constraints[2] = Constraint(0.001, tuple(axis))  # scan 2 as if in a corridor along its x
