@@ -8,10 +8,14 @@ Semantics:
 - an edge's score is FACT's verdict on its measurement ``T`` (what ``fact predict`` scores);
 - the map is the pose graph solved from the active (not rejected) edges: re-chained when it has no
   loop closures, optimised by gtsam Levenberg-Marquardt when it has, with every expert edge (fixed,
-  changed or accepted) a hard constraint and the unreviewed loop closures robust (Cauchy kernel). Before any change the map is the scene's own poses;
+  changed or accepted) a hard constraint and the other loop closures robust (Cauchy kernel). Before any
+  change the map is the scene's own poses;
 - edges whose pose-implied transform the last change moved are ``affected``; ``rescore_affected``
   scores the pair as the map now places it (``map_prediction``), for the background thread;
-- an expert edge keeps its information matrix (it is a hard constraint: only its T matters);
+- an expert edge keeps its information matrix (it is a hard constraint: only its T matters), but for a
+  repair along a weak axis, where it keeps a trace of it (WEAK_AXIS_KEEP) so that the graph decides there;
+- an applied proposal makes the edge "fixed" only when FACT scores it better than the measurement
+  (fact.repair.improves); otherwise applying needs ``confirm`` and the edge is "changed";
 - listeners are called after every change, with the lock held and from any thread: they must only
   note that a redraw is due (no blocking, no other locks);
 - every action goes to the journal before it returns; reopening replays it (no re-scoring, no
@@ -299,15 +303,8 @@ class Review:
             motion = self._motion_guess(k, exclude - {k}) if edge.kind == "odometry" else None
             implied = self.implied(k) if self.has_loops else None
         r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied)
-        note = (
-            ""
-            if r.weak_axis is None
-            else (
-                "translation along the weak axis ("
-                + ", ".join(f"{a:.2f}" for a in r.weak_axis)
-                + ") from the motion model"
-            )
-        )
+        axis = "" if r.weak_axis is None else ", ".join(f"{a:.2f}" for a in r.weak_axis)
+        note = f"translation along the weak axis ({axis}) from the motion model" if axis else ""
         best = r.best
         if best is None:
             return Proposal(k, "repair", edge.T, None, rev, error="no candidate could be scored",

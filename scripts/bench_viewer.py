@@ -1,4 +1,4 @@
-"""Benchmark of the viewer's speed targets (issue 4, "Speed"), in Debian's headless chromium.
+"""Benchmark of the viewer's speed targets, in Debian's headless chromium.
 
 1. startup: from launching `factviz SCENE` to the map and edges drawn (target 10 s, predictions cached);
 2. select: a queue entry chosen until its pair is shown (target 1 s; median over --selects edges);
