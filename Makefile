@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer
+.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer eval-repair
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -75,6 +75,14 @@ eval: $(STAMP)
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
 bench-viewer: $(STAMP) browser-deps
 	$(PY) scripts/bench_viewer.py --json bench_viewer.json
+
+# What the product's repair does, scored against ground truth, on the demo scene (simulated and scored into the
+# cache first, as `make demo`): reports/repair/demo.json and demo.png (reports/README.md says what they hold).
+# `make eval-repair EVAL_REPAIR_ARGS="--budget 10"`; more scenes: `factviz eval-repair SCENE...` on folders
+# with ground truth and predictions.json (`fact simulate RECIPE` then `fact predict SCENE`).
+eval-repair: $(STAMP)
+	$(VENV)/bin/factviz eval-repair "$$($(VENV)/bin/factviz demo --no-viewer --cache $(CACHE) | sed -n 's/^demo scene ready: //p')" \
+	  --out reports/repair $(EVAL_REPAIR_ARGS)
 
 clean-cache:
 	rm -rf $(CACHE)/scenes

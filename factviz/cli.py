@@ -81,6 +81,29 @@ def export_cmd(
         typer.echo(line)
 
 
+@app.command("eval-repair")
+def eval_repair_cmd(
+    scenes: list[Path] = typer.Argument(..., help="scene folders with ground truth and predictions.json"),
+    out: Path = typer.Option(Path("reports/repair"), "--out", help="folder of SCENE.json and SCENE.png"),
+    budget: int = typer.Option(20, "--budget", min=0, help="edges reviewed one at a time in each order of the curve"),
+    model: str = MODEL,
+    seed: int = typer.Option(0, "--seed", help="seed of the random order"),
+) -> None:
+    """Measure the product's repair against ground truth: fix every flagged edge (vs the ground-truth
+    replacement), detection of bad edges, and ATE against edges reviewed in four orders."""
+    from fact.predict import Predictor
+    from factviz.eval_repair import evaluate, load_for_eval, review_factory, summary_lines, write_report
+
+    loaded = [load_for_eval(root) for root in scenes]  # every scene checked before the model loads
+    predictor = Predictor(model)
+    for scene, preds, made_by in loaded:
+        doc = evaluate(review_factory(scene, preds, predictor, made_by), budget=budget, seed=seed,
+                       log=lambda line: typer.echo(line, err=True))  # fmt: skip
+        paths = write_report(doc, out)
+        typer.echo("\n".join(summary_lines(doc)))
+        typer.echo(f"wrote {paths[0]} and {paths[1]}")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the `factviz` command; a first argument that is no command is a scene for `open`."""
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -289,6 +289,20 @@ class Review:
         return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err,
                         improves=self._improves(k, pred))  # fmt: skip
 
+    def repair_inputs(
+        self, k: int, T_now: list[np.ndarray] | None = None, exclude: set[int] | None = None
+    ) -> tuple[Edge, EdgePrediction | None, np.ndarray | None, np.ndarray | None]:
+        """What the candidate search of edge k starts from: the edge (with ``T_now[k]`` when given), FACT's score of
+        its measurement, the motion model's guess from the trusted edges around it (not in ``exclude``; default
+        the flagged edges not yet settled) and, with loops, the pose the map implies."""
+        s = self.states[k]
+        edge = s.edge if T_now is None else replace(s.edge, T=T_now[k])
+        if exclude is None:
+            exclude = {j for j, o in enumerate(self.states) if flagged(o.prediction) and not o.settled}
+        motion = self._motion_guess(k, exclude - {k}, T_now) if edge.kind == "odometry" else None
+        implied = self.implied(k) if self.has_loops else None
+        return edge, s.prediction, motion, implied
+
     def propose_repair(self, k: int) -> Proposal:
         """The candidate search for edge k (fact.repair): its measurement, the motion model's guess, the pose the
         map implies and a global registration, each refined by GICP and scored by FACT; the best is proposed."""
@@ -297,11 +311,8 @@ class Review:
         if self.predictor is None:
             raise FactError("no model loaded: the candidate search needs FACT to judge its candidates")
         with self.lock:
-            s = self.states[k]
-            rev, edge, before = s.revision, s.edge, s.prediction
-            exclude = {j for j, o in enumerate(self.states) if flagged(o.prediction) and not o.settled}
-            motion = self._motion_guess(k, exclude - {k}) if edge.kind == "odometry" else None
-            implied = self.implied(k) if self.has_loops else None
+            rev = self.states[k].revision
+            edge, before, motion, implied = self.repair_inputs(k)
         r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied)
         axis = "" if r.weak_axis is None else ", ".join(f"{a:.2f}" for a in r.weak_axis)
         note = f"translation along the weak axis ({axis}) from the motion model" if axis else ""
@@ -404,9 +415,8 @@ class Review:
                 left = [k for k in todo if k not in changes]
                 improved = False
                 for n, k in enumerate(left):
-                    e = replace(self.states[k].edge, T=T_now[k])
-                    motion = self._motion_guess(k, set(left) - {k}, T_now) if e.kind == "odometry" else None
-                    r = repair_edge(self.predictor, self.scene, e, before=self.states[k].prediction, motion=motion)
+                    e, before, motion, implied = self.repair_inputs(k, T_now, set(left))
+                    r = repair_edge(self.predictor, self.scene, e, before=before, motion=motion, implied=implied)
                     if r.improves:
                         T_now[k] = r.best.candidate.T
                         changes[k] = (T_now[k], r.best.prediction, "fixed", r.weak_axis)

@@ -27,7 +27,7 @@ STAGES = (
     ("fact.cli",),
 )
 # factviz: the review model (state, journal, report, demo) never imports the drawing layer.
-VIEWER_MODEL = ("factviz.review", "factviz.journal", "factviz.report", "factviz.demo")
+VIEWER_MODEL = ("factviz.review", "factviz.journal", "factviz.report", "factviz.demo", "factviz.eval_repair")
 VIEWER_DRAWING = ("factviz.app", "factviz.view", "factviz.pairview", "factviz.draw", "factviz.overview",
                   "factviz.export_panel", "factviz.worker")  # fmt: skip
 

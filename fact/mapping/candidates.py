@@ -71,8 +71,8 @@ def global_registration(
 def refine_hypotheses(
     source: np.ndarray, target: np.ndarray, inits: dict[str, np.ndarray], *, global_search: bool = True
 ) -> list[Candidate]:
-    """Each starting T_target_source (and the global registration's) refined coarse to fine by GICP; results
-    that land on the same pose (SAME_POSE_M) are merged into the first, naming the others in also_from."""
+    """Each starting T_target_source (and the global registration's) refined coarse to fine by GICP; starts, or
+    results, on the same pose (SAME_POSE_M) are merged into the first, naming the others in also_from."""
     starts, t_global = dict(inits), 0.0
     if global_search:
         t = time.perf_counter()
@@ -82,6 +82,10 @@ def refine_hypotheses(
         t_global = time.perf_counter() - t
     out: list[Candidate] = []
     for name, T0 in starts.items():
+        twin = next((c for c in out if pose_distance(c.T_init, T0) < SAME_POSE_M), None)
+        if twin is not None:  # the same start refines to the same pose: no second registration
+            twin.also_from.append(name)
+            continue
         t = time.perf_counter()
         res = reregister(source, target, np.asarray(T0, np.float64), coarse=True)
         seconds = time.perf_counter() - t + (t_global if name == "global" else 0.0)
