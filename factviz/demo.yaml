@@ -1,9 +1,11 @@
-# The demo drive (180 scans, ~520 m): a few city streets (easy), then a sparse open road, a small
-# car park and a dead-end corridor (hard: few or degenerate features, tight turns), back out of the
-# corridor and through the car park again, so the corridor and car park give loop closures.
-# Tuned (seeds included) so that real GICP odometry leaves ~9 % of edges in classes 3-4 and ~14 %
-# in classes 1-2; the whole-scene prediction stays small (~210 edges). Odometry is chained, so one
-# bad edge bends the rest of the drive: the estimated map is visibly broken until it is fixed.
+# The demo drive (188 scans, ~510 m): a few city streets (easy), then a sparse open road, a small
+# car park and a dead-end corridor (hard: few or degenerate features), back out of the corridor and
+# through the car park again, so the car park (and the corridor's end) give loop closures. The car
+# turns like a road car (fact.sim.drive.DriveLimits: 6 m radius, <= 0.6 rad/s, <= 2.5 m/s^2 lateral).
+# Real GICP odometry slides along the open road and the corridor: ~9 % of the ~200 edges are in
+# classes 3-4 and ~12 % in classes 1-2 (simulator 3). Loops are found without ground truth (odometry
+# and place recognition; none at degenerate scans). Odometry is chained, so one bad edge bends the
+# rest of the drive: the estimated map is visibly broken until it is fixed.
 name: demo
 seed: 5
 sensor: hdl32
@@ -23,7 +25,7 @@ world:
     corridor: {features_per_100m: 2}
 drive:
   speed_mps: 10
-  n_scans: 180
+  n_scans: 188
   scan_every: 8          # HDL-32E at 20 Hz: one scan every 0.4 s (~4 m on the open road, less in turns)
   start_m: 148.8         # ~70 m of city before the open road
 registration:

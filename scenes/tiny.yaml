@@ -13,4 +13,4 @@ drive:
 registration:
   method: gicp
   loop_radius_m: 8
-  loop_min_gap: 4
+  loop_min_gap: 2      # scans 4 m apart: within what the place recogniser confirms

@@ -49,11 +49,13 @@ def test_poses_are_rigid_heading_along_the_path_on_the_ground(town):
     forward = T[:-1, :2, 0]
     cos = (motion * forward).sum(1) / np.linalg.norm(motion, axis=1) / np.linalg.norm(forward, axis=1)
     assert np.median(cos) > 0.99 and cos.min() > 0.8
-    np.testing.assert_allclose(T[:, 2, 3] - town.ground_height(T[:, :2, 3]), 1.73, atol=1e-6)
+    # On its suspension: the body follows the ground's swells, not every bump.
+    np.testing.assert_allclose(T[:, 2, 3] - town.ground_height(T[:, :2, 3]), 1.73, atol=0.03)
     tilt = np.degrees(np.arccos(T[:, 2, 2]))
     assert 0.01 < tilt.max() < 3.0  # some roll/pitch, never much
     lateral = np.min(np.linalg.norm(T[:, None, :2, 3] - town.path[None], axis=2), axis=1)
-    assert lateral.max() < 1.0  # wanders a little in the lane
+    assert np.median(lateral) < 0.5 and lateral.max() < 2.0  # wanders a little in the lane, cuts corners
+    assert town.network.clearance(T[:, :2, 3]).max() < -0.5  # and stays on the road
 
 
 def test_drive_slows_for_corners(town):
@@ -87,7 +89,9 @@ def test_poses_from_trajectory_formats(town):
         np.testing.assert_allclose(poses_from_trajectory(a), T, atol=1e-9)
     lifted = T.copy()
     lifted[:, 2, 3] += 5.0
-    np.testing.assert_allclose(poses_from_trajectory(lifted, world=town, sensor_height=1.8), T, atol=1e-9)
+    on_ground = T.copy()
+    on_ground[:, 2, 3] = town.ground_height(T[:, :2, 3]) + 1.8
+    np.testing.assert_allclose(poses_from_trajectory(lifted, world=town, sensor_height=1.8), on_ground, atol=1e-9)
     with pytest.raises(FactError, match="shape"):
         poses_from_trajectory(np.zeros((4, 5)))
 
@@ -128,6 +132,11 @@ def test_tiny_recipe_builds_world_poses_and_scans():
         ("world: {style: urban}\ndrive: {n_scans: 5}\nsensor: velodyne\n", "invalid recipe: sensor"),
         ("world: {style: urban}\ndrive: {n_scans: 5}\nlidar: {random_drop: lots}\n", "lidar.random_drop"),
         ("world: {style: urban}\ndrive: {n_scans: 5}\nregistration: {method: ndt}\n", "registration.method"),
+        ("world: {style: urban}\ndrive: {n_scans: 5}\nregistration: {oracle_loops: true}\n", "oracle_loops"),
+        ("world: {style: urban}\ndrive: {n_scans: 5, min_turn_radius_m: 1}\n", "drive.min_turn_radius_m"),
+        ("world: {style: urban}\ndrive: {n_scans: 5}\nvehicle: {max_jerk: 3}\n", "vehicle.max_jerk"),
+        ("world: {style: urban}\ndrive: {n_scans: 5}\nvehicle: {max_yaw_rate: 0.5}\n", "max_yaw_rate 0.6 is above"),
+        ("world: {style: urban}\ndrive: {n_scans: 5, speed_mps: 30}\nvehicle: {max_speed: 25}\n", "vehicle's limit 25"),
     ],
 )
 def test_bad_recipes_give_one_line_fact_errors(tmp_path, text, match):
@@ -136,6 +145,22 @@ def test_bad_recipes_give_one_line_fact_errors(tmp_path, text, match):
     with pytest.raises(FactError, match=match) as info:
         load_recipe(path)
     assert "\n" not in str(info.value) and str(path) in str(info.value)
+
+
+def test_the_recipe_gives_the_driver_and_the_car_their_limits(tmp_path):
+    from fact.mapping.evidence import VehicleLimits
+    from fact.sim.drive import DriveLimits
+
+    default = load_recipe(SCENES / "tiny.yaml")
+    assert default.drive.limits() == DriveLimits() and default.vehicle.limits() == VehicleLimits()
+    (tmp_path / "r.yaml").write_text(
+        "world: {style: urban}\ndrive: {n_scans: 5, max_yaw_rate: 0.4, min_turn_radius_m: 8}\n"
+        "vehicle: {max_yaw_rate: 1.0, max_lateral_acceleration: 6}\n"
+    )
+    rec = load_recipe(tmp_path / "r.yaml")
+    assert rec.drive.limits() == DriveLimits(min_turn_radius=8.0, max_yaw_rate=0.4)
+    assert rec.vehicle.limits() == VehicleLimits(max_yaw_rate=1.0, max_lateral_acceleration=6.0)
+    assert VehicleLimits.from_dict(rec.vehicle.model_dump(mode="json")) == rec.vehicle.limits()
 
 
 def test_missing_recipe(tmp_path):

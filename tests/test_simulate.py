@@ -1,4 +1,5 @@
-"""`fact simulate` end to end on the tiny recipe: ground truth kept, real registration, loop edges."""
+"""`fact simulate` end to end on the tiny recipe: ground truth kept, real registration, loop edges found
+without it, the recipe's vehicle limits in the scene's meta."""
 
 from pathlib import Path
 
@@ -9,9 +10,13 @@ from fact.cli import app
 from fact.cliutil import run_app
 from fact.errors import FactError
 from fact.geometry import N_CLASSES, pcr_class, relative
-from fact.io.scene import Scan, Scene, load_scene, odometry_edges
+from fact.io.scene import Scan, Scene, load_scene, odometry_edges, save_scene
+from fact.mapping.evidence import VehicleLimits
 from fact.mapping.injected import perturbed_graph
+from fact.mapping.register import register_scene
 from fact.sensors import HDL32E
+from fact.sim.recipe import load_recipe
+from fact.sim.simulate import simulate_scans
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -29,6 +34,40 @@ def test_simulate_tiny(tmp_path):
     assert max(errors) < 0.05, errors
     for e in scene.edges:
         assert not np.allclose(e.information, np.eye(6))
+    # The recipe's vehicle limits (here the defaults) travel with the scene for the kinematic check.
+    assert VehicleLimits.from_dict(scene.meta["vehicle"]) == VehicleLimits()
+
+
+@pytest.fixture(scope="module")
+def tiny_scans():
+    rec = load_recipe(RECIPES / "tiny.yaml")
+    rec = rec.model_copy(update={"vehicle": rec.vehicle.model_copy(update={"max_yaw_rate": 1.2})})
+    return simulate_scans(rec, progress=False)
+
+
+def test_the_vehicle_limits_round_trip_through_the_scene_folder(tiny_scans, tmp_path):
+    assert tiny_scans.meta["vehicle"]["max_yaw_rate"] == 1.2
+    loaded = load_scene(save_scene(tiny_scans, tmp_path / "s"))
+    assert loaded.meta == tiny_scans.meta
+    assert VehicleLimits.from_dict(loaded.meta["vehicle"]) == VehicleLimits(max_yaw_rate=1.2)
+
+
+def test_registration_never_reads_the_ground_truth(tiny_scans):
+    """Garbage ground-truth poses give the same odometry and the same loops."""
+
+    def register(gt):
+        scene = Scene(list(tiny_scans.scans), tiny_scans.poses.copy(), [], tiny_scans.sensor, gt_poses=gt)
+        return register_scene(scene, method="gicp", loop_radius_m=8.0, loop_min_gap=2, progress=False)
+
+    truth = register(tiny_scans.gt_poses.copy())
+    loops = [e.key for e in truth.edges if e.kind == "loop"]
+    assert loops
+    garbage = np.random.default_rng(0).normal(size=tiny_scans.gt_poses.shape) * 1e3
+    other = register(garbage)
+    assert [e.key for e in other.edges] == [e.key for e in truth.edges]
+    np.testing.assert_allclose(other.poses, truth.poses, atol=1e-6)
+    for a, b in zip(other.edges, truth.edges):
+        np.testing.assert_allclose(a.T, b.T, atol=1e-6)
 
 
 def test_simulate_bad_recipe(tmp_path, capsys):

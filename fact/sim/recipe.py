@@ -8,6 +8,7 @@ Example (see scenes/*.yaml)::
     world: {style: urban, seed: 0, length_m: 200}
     drive: {speed_mps: 8, n_scans: 8, scan_every: 4}
     registration: {method: gicp, loop_radius_m: 8, loop_min_gap: 30}
+    vehicle: {max_yaw_rate: 1.5}     # optional: the car's limits, for the kinematic check (scene.meta)
 
 The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``.
 """
@@ -25,8 +26,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from fact.errors import FactError
 from fact.io.kitti_poses import read_kitti_poses
 from fact.io.tum import read_tum
+from fact.mapping.evidence import VehicleLimits
 from fact.sensors import SENSORS, get_sensor
-from fact.sim.drive import drive_poses, poses_from_trajectory
+from fact.sim.drive import DriveLimits, drive_poses, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
 from fact.sim.worlds import World, build_world, style_params
 
@@ -73,10 +75,24 @@ class DriveSpec(_Strict):
     start_m: float = Field(0.0, ge=0)
     sensor_height_m: float = Field(1.8, gt=0, le=5)
     wander_m: float = Field(0.3, ge=0, le=2)
+    # How the driver takes the road (fact.sim.drive.DriveLimits: a road car driven calmly): corners cut to
+    # the minimum turning radius (m), speed through curves within the yaw rate (rad/s) and lateral
+    # acceleration (m/s^2), speeding up within max_acc and slowing down within max_brake (m/s^2).
+    min_turn_radius_m: float = Field(DriveLimits.min_turn_radius, ge=3, le=100)
+    max_yaw_rate: float = Field(DriveLimits.max_yaw_rate, gt=0, le=2)
+    max_lateral_acc: float = Field(DriveLimits.max_lateral_acc, gt=0, le=10)
+    max_acc: float = Field(DriveLimits.max_acc, gt=0, le=10)
+    max_brake: float = Field(DriveLimits.max_brake, gt=0, le=10)
     # Instead of driving the world's path: a KITTI or TUM trajectory file (T_world_sensor, z up; relative
     # paths are taken from the recipe's folder), put on the world's ground; n_scans caps its length.
     trajectory: Path | None = None
     trajectory_format: Literal["kitti", "tum"] = "kitti"
+
+    def limits(self) -> DriveLimits:
+        """The driver's limits as the drive takes them."""
+        return DriveLimits(
+            self.min_turn_radius_m, self.max_yaw_rate, self.max_lateral_acc, self.max_acc, self.max_brake
+        )
 
 
 class RegistrationSpec(_Strict):
@@ -87,6 +103,26 @@ class RegistrationSpec(_Strict):
     method: Literal["icp_p2l", "gicp", "perturbed"] = "gicp"
     loop_radius_m: float = Field(8.0, ge=0)  # 0: no loop closures
     loop_min_gap: int = Field(30, ge=1)  # scan-index gap between the two ends of a loop edge
+    # Loop candidates come from the estimated poses, never the ground truth; place recognition (Scan Context,
+    # fact.mapping.place) confirms them and finds the revisits that drift hides. Perturbed graphs: unused.
+    place_recognition: bool = True
+
+
+_CAR = VehicleLimits()
+
+
+class VehicleSpec(_Strict):
+    """The car's limits (fact.mapping.evidence.VehicleLimits, same names and defaults): written to the scene's
+    meta["vehicle"] so that the kinematic check judges the scene's edges by them; the drive stays inside."""
+
+    max_speed: float = Field(_CAR.max_speed, gt=0)  # m/s
+    max_acceleration: float = Field(_CAR.max_acceleration, gt=0)  # m/s^2, speeding up or braking
+    max_yaw_rate: float = Field(_CAR.max_yaw_rate, gt=0)  # rad/s
+    max_lateral_acceleration: float = Field(_CAR.max_lateral_acceleration, gt=0)  # m/s^2
+    odometry_noise_m: float = Field(_CAR.odometry_noise_m, gt=0)  # a good registration's error, tolerated
+
+    def limits(self) -> VehicleLimits:
+        return VehicleLimits.from_dict(self.model_dump())
 
 
 class Recipe(_Strict):
@@ -99,12 +135,22 @@ class Recipe(_Strict):
     drive: DriveSpec
     registration: RegistrationSpec = Field(default_factory=RegistrationSpec)
     lidar: dict[str, Any] = Field(default_factory=dict)  # LidarEffects overrides, e.g. {random_drop: 0.1}
+    vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
 
     @model_validator(mode="after")
     def _drive_fits(self) -> Recipe:
-        d, rate = self.drive, get_sensor(self.sensor).rate_hz
+        d, rate, car = self.drive, get_sensor(self.sensor).rate_hz, self.vehicle
         if d.trajectory is not None:
             return self
+        for what, drive, limit in (
+            ("speed_mps (with its jitter)", d.speed_mps * (1 + SPEED_JITTER), car.max_speed),
+            ("max_acc", d.max_acc, car.max_acceleration),
+            ("max_brake", d.max_brake, car.max_acceleration),
+            ("max_yaw_rate", d.max_yaw_rate, car.max_yaw_rate),
+            ("max_lateral_acc", d.max_lateral_acc, car.max_lateral_acceleration),
+        ):
+            if drive > limit:
+                raise ValueError(f"drive.{what} {drive:g} is above the vehicle's limit {limit:g}")
         need = d.start_m + (d.n_scans - 1) * d.scan_every * d.speed_mps / rate * (1 + SPEED_JITTER)
         if need > self.world.length_m:
             raise ValueError(f"drive needs ~{need:.0f} m of path but world.length_m is {self.world.length_m:.0f}")
@@ -181,6 +227,7 @@ def get_poses(recipe: Recipe, world: World) -> np.ndarray:
         sensor_height=d.sensor_height_m,
         wander_m=d.wander_m,
         speed_jitter=SPEED_JITTER,
+        limits=d.limits(),
     )
 
 

@@ -29,7 +29,11 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
         gt_poses=gt,
         name=recipe.name,
         timestamps=np.arange(len(gt)) * dt,
-        meta={"source": "simulated", "recipe": recipe.model_dump(mode="json")},
+        meta={
+            "source": "simulated",
+            "recipe": recipe.model_dump(mode="json"),
+            "vehicle": recipe.vehicle.model_dump(mode="json"),  # VehicleLimits.from_dict reads it
+        },
     )
 
 
@@ -40,11 +44,4 @@ def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
     if reg.method == "perturbed":
         return perturbed_graph(scene, seed=recipe.seed, **loops)
-    return register_scene(
-        scene,
-        method=reg.method,
-        **loops,
-        oracle_loops=True,
-        seed=recipe.seed,
-        progress=progress,
-    )
+    return register_scene(scene, method=reg.method, **loops, place_recognition=reg.place_recognition, progress=progress)
