@@ -108,7 +108,9 @@ class ExportPanel:
             self.app.progress(None)
         if entry is None:
             self.client.add_notification(
-                "Nothing fixed", "No flagged edge left, or FACT judged no candidate better.", auto_close_seconds=5.0
+                "Nothing fixed",
+                f"{self.review.last_fix_note}: FACT judged no candidate better.",
+                auto_close_seconds=8.0,
             )
             return
         self.client.add_notification("Flagged edges fixed", f"{len(entry.edges)} edges ({entry.note}); tick "

@@ -167,6 +167,7 @@ class Review:
         self._seq = 0
         self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
         self._evidence()
+        self.last_fix_note = ""  # what the last fix_flagged did, also when it applied nothing
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
         if self.journal is not None:
             self._replay(self.journal.read())
@@ -388,7 +389,7 @@ class Review:
         candidate search (fact.repair) on each and applies only what FACT scores better; it repeats over the edges
         left while a round improves any (a repaired neighbour gives the motion model a better guess). The entry's
         note says how many were improved, left unchanged (no other candidate) and refused (FACT judged no
-        candidate better).
+        candidate better); ``last_fix_note`` keeps it also when nothing was applied (None is returned then).
         """
         from fact.repair import repair_edge
 
@@ -430,6 +431,7 @@ class Review:
                     break
             refused = len(todo) - len(changes) - len(unchanged)
             note = f"repair: {len(changes)} improved, {len(unchanged)} unchanged, {refused} refused"
+        self.last_fix_note = note if todo else "nothing flagged"
         if not changes:
             return None
         with self.lock:

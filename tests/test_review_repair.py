@@ -91,7 +91,7 @@ def test_fix_every_flagged_edge_repairs_a_run_of_bad_edges(drive, tmp_path):
     assert all(r.states[k].status == "fixed" and r.true_epsilon(k) < 0.03 for k in (1, 2))
     assert np.allclose(r.poses[:, :3, 3], r.scene.gt_poses[:, :3, 3] - r.scene.gt_poses[0, :3, 3] + r.poses[0, :3, 3],
                        atol=0.1)  # fmt: skip
-    assert r.fix_flagged("repair") is None  # nothing flagged is left
+    assert r.fix_flagged("repair") is None and r.last_fix_note == "nothing flagged"  # nothing flagged is left
     r.undo()
     assert r.states[1].status == r.states[2].status == "unreviewed"
     lines = [json.loads(x) for x in (tmp_path / "s" / JOURNAL_NAME).read_text().splitlines()]
