@@ -102,6 +102,23 @@ def test_gicp_recovers_known_offset(pair, method):
     assert res.method == method and res.converged and res.iterations >= 1 and 0.5 < res.fitness <= 1.0
 
 
+def test_prepared_clouds_give_the_same_registration(pair):
+    from fact.mapping.registration import reregister
+
+    source, target, delta = pair
+    start = delta @ from_xyz_rpy(0.4, -0.3, 0.0, 0, 0, 0.03)
+    plain = reregister(source, target, start, coarse=True)
+    prepared: dict = {}
+    first = reregister(source, target, start, coarse=True, prepared=prepared)
+    assert len(prepared) == 6  # three stages, two clouds
+    again = reregister(
+        source, target, delta @ from_xyz_rpy(-0.2, 0.2, 0.0, 0, 0, -0.02), coarse=True, prepared=prepared
+    )
+    # the same preparation: the same result, to the threads' summation order
+    assert len(prepared) == 6 and np.allclose(first.T, plain.T, atol=1e-6) and abs(first.fitness - plain.fitness) < 1e-3
+    assert _errors(delta, again.T)[0] < 0.01 and np.allclose(first.information, plain.information)
+
+
 def test_initial_guess_is_used(pair):
     source, target, delta = pair
     far = from_xyz_rpy(1.5, 0.0, 0.0, 0, 0, 0)  # 1.5 m away: out of reach of 0.1 m correspondences

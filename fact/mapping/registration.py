@@ -223,7 +223,20 @@ def icp_point_to_plane(
     )
 
 
-def _gicp_cloud(points: np.ndarray, voxel: float | None, num_neighbors: int, num_threads: int):
+def _gicp_cloud(points: np.ndarray, what: str, voxel: float | None, num_neighbors: int, num_threads: int,
+                prepared: dict | None = None):  # fmt: skip
+    """small_gicp's downsampled cloud with covariances and its k-d tree; with ``prepared`` (a dict kept by the
+    caller for one pair) each cloud and setting is prepared once, as registrations from several starts ask."""
+    key = (id(points), voxel, num_neighbors)
+    if prepared is not None and key in prepared:
+        return prepared[key][1:]
+    out = _prepare(_checked(points, what), voxel, num_neighbors, num_threads)
+    if prepared is not None:
+        prepared[key] = (points, *out)  # holds the array, so that its id stays its own
+    return out
+
+
+def _prepare(points: np.ndarray, voxel: float | None, num_neighbors: int, num_threads: int):
     import small_gicp
 
     if voxel:
@@ -247,12 +260,13 @@ def gicp(
     max_iter: int = 30,
     num_threads: int = 2,
     information: GicpInformation = "model",
+    prepared: dict | None = None,
 ) -> RegResult:
     """small_gicp GICP (k-d tree correspondences) or VGICP (Gaussian voxel map) after a ``voxel`` downsample.
 
     Fitness and inlier RMSE are measured like Open3D's: nearest target neighbour within ``max_corr``.
     ``information='model'`` is the shared model (``pair_information``); ``'small_gicp'`` the method's
-    own Hessian (free: for stages whose information nobody reads).
+    own Hessian (free: for stages whose information nobody reads). ``prepared``: see _gicp_cloud.
     """
     import small_gicp
 
@@ -260,8 +274,8 @@ def gicp(
         raise FactError(f"unknown GICP method {method!r}; choose 'gicp' or 'vgicp'")
     if information not in ("model", "small_gicp"):
         raise FactError(f"unknown GICP information {information!r}; choose 'model' or 'small_gicp'")
-    source, _ = _gicp_cloud(_checked(source_pts, "source"), voxel, num_neighbors, num_threads)
-    target, target_tree = _gicp_cloud(_checked(target_pts, "target"), voxel, num_neighbors, num_threads)
+    source, _ = _gicp_cloud(source_pts, "source", voxel, num_neighbors, num_threads, prepared)
+    target, target_tree = _gicp_cloud(target_pts, "target", voxel, num_neighbors, num_threads, prepared)
     common = dict(max_correspondence_distance=max_corr, num_threads=num_threads, max_iterations=max_iter)
     if method == "gicp":
         res = small_gicp.align(target, source, target_tree, _init(init), registration_type="GICP", **common)
@@ -315,9 +329,12 @@ COARSE_FIRST_MAX_CORR = 6.0
 FINE = {"voxel": 0.1, "max_corr": 0.3}
 
 
-def reregister(source: np.ndarray, target: np.ndarray, init: np.ndarray, *, coarse: bool = False) -> RegResult:
-    """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported)."""
-    quick = {"information": "small_gicp"}  # the stages before the last: only their T is used
+def reregister(
+    source: np.ndarray, target: np.ndarray, init: np.ndarray, *, coarse: bool = False, prepared: dict | None = None
+) -> RegResult:
+    """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported).
+    ``prepared`` (a dict for one pair, see _gicp_cloud) shares the clouds' preparation between calls."""
+    quick = {"information": "small_gicp", "prepared": prepared}  # the stages before the last: only their T is used
     guess = register(source, target, init, "gicp", **COARSE, **quick).T if coarse else init
     guess = register(source, target, guess, "gicp", **quick).T
-    return register(source, target, guess, "gicp", **FINE)
+    return register(source, target, guess, "gicp", **FINE, prepared=prepared)
