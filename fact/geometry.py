@@ -1,4 +1,5 @@
-"""SE(3) helpers, the point transformation error epsilon, the five PCR classes and the synthetic perturbation.
+"""SE(3) helpers (its exponential and logarithm too), the point transformation error epsilon, the five PCR classes
+and the synthetic perturbation.
 
 Conventions: ``T_a_b`` maps coordinates in frame b to frame a; poses are ``T_world_sensor``;
 an edge's transform ``T_i_j`` maps the source scan j into the target scan i's frame.
@@ -75,9 +76,27 @@ def to_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return T[:3, 3].copy(), q
 
 
-def exp_se3(xi: np.ndarray) -> np.ndarray:
-    """Transform from a 6-vector (rotation vector, translation); rotation and translation applied separately."""
+def from_rotvec_translation(xi: np.ndarray) -> np.ndarray:
+    """Transform from a 6-vector (rotation vector, translation), rotation and translation taken as they are
+    (not the SE(3) exponential: see se3_exp)."""
     return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
+
+
+def _left_jacobian(w: np.ndarray) -> np.ndarray:
+    th, W = float(np.linalg.norm(w)), np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+    a, b = ((1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3) if th > 1e-6 else (0.5, 1 / 6)
+    return np.eye(3) + a * W + b * W @ W
+
+
+def se3_log(T: np.ndarray) -> np.ndarray:
+    """Twist (rotation vector, velocity) of a transform: se3_exp(se3_log(T)) == T."""
+    w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    return np.r_[w, np.linalg.solve(_left_jacobian(w), T[:3, 3])]
+
+
+def se3_exp(xi: np.ndarray) -> np.ndarray:
+    """Transform of a twist (rotation first): constant body velocity for unit time, a screw motion."""
+    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), _left_jacobian(xi[:3]) @ xi[3:])
 
 
 ROTATION_TOL = 1e-3  # largest |R^T R - I| entry of a pose or transform read from a file (a few printed decimals)
@@ -176,12 +195,12 @@ def perturbation_for_epsilon(
         mix = rng.uniform(0.0, 0.1)
     xi = np.r_[mix * axis * 0.05, (1 - mix) * direction]
     lo, hi = 0.0, 1.0
-    while epsilon(points, np.eye(4), exp_se3(hi * xi)) < target_eps:
+    while epsilon(points, np.eye(4), from_rotvec_translation(hi * xi)) < target_eps:
         hi *= 2.0
     for _ in range(40):  # bisection on the scale
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if epsilon(points, np.eye(4), exp_se3(mid * xi)) < target_eps else (lo, mid)
-    return exp_se3(0.5 * (lo + hi) * xi)
+        lo, hi = (mid, hi) if epsilon(points, np.eye(4), from_rotvec_translation(mid * xi)) < target_eps else (lo, mid)
+    return from_rotvec_translation(0.5 * (lo + hi) * xi)
 
 
 def eps_in_class(k: int, rng: np.random.Generator) -> float:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.geometry import from_xyz_rpy, make_T, relative
+from fact.geometry import from_xyz_rpy, make_T, relative, se3_exp, se3_log
 from fact.io.scene import Edge, Scan, Scene, odometry_edges
 from fact.mapping.evidence import (
     VehicleLimits,
@@ -15,8 +15,6 @@ from fact.mapping.evidence import (
     loop_cycles,
     motion_model_guess,
     scan_times,
-    se3_exp,
-    se3_log,
 )
 from fact.mapping.posegraph import rechain
 from fact.sensors import HDL64E

@@ -34,10 +34,9 @@ from typing import Literal
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
-from scipy.spatial.transform import Rotation
 
 from fact.errors import FactError
-from fact.geometry import invert, make_T, relative, rotation_angle
+from fact.geometry import invert, relative, rotation_angle, se3_exp, se3_log
 from fact.io.scene import Edge, Scene
 
 TimeSource = Literal["timestamps", "rate"]
@@ -120,23 +119,6 @@ class CycleEvidence:
     @property
     def share(self) -> float:
         return self.inconsistent / self.cycles
-
-
-def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    th, W = float(np.linalg.norm(w)), np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    a, b = ((1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3) if th > 1e-6 else (0.5, 1 / 6)
-    return np.eye(3) + a * W + b * W @ W
-
-
-def se3_log(T: np.ndarray) -> np.ndarray:
-    """Twist (rotation vector, velocity) of a transform: se3_exp(se3_log(T)) == T."""
-    w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-    return np.r_[w, np.linalg.solve(_left_jacobian(w), T[:3, 3])]
-
-
-def se3_exp(xi: np.ndarray) -> np.ndarray:
-    """Transform of a twist (rotation first): constant body velocity for unit time, a screw motion."""
-    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), _left_jacobian(xi[:3]) @ xi[3:])
 
 
 def scan_times(scene: Scene) -> tuple[np.ndarray, TimeSource] | None:
