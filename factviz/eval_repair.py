@@ -31,7 +31,7 @@ from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, invert
 from fact.io.scene import Scene
 from fact.mapping.trajectory import ate
-from factviz.review import Proposal, Review
+from factviz.review import Proposal, Review, solve_map
 
 Order = Literal["queue", "fact", "random", "oracle"]
 ORDERS: tuple[Order, ...] = ("queue", "fact", "random", "oracle")
@@ -54,14 +54,8 @@ def ate_of(review: Review) -> dict[str, float]:
 
 
 def solved_unchanged(scene: Scene) -> np.ndarray:
-    """The map the review solves from the scene's own edges, unchanged (what any first change re-solves from):
-    re-chained, and optimised when there are loops (Review._recompute with no expert edge)."""
-    from fact.mapping.posegraph import optimise_pose_graph, rechain
-
-    poses = rechain(scene.poses, scene.edges)
-    if any(e.kind == "loop" for e in scene.edges):
-        poses = optimise_pose_graph(poses, scene.edges, fixed=(0,), hard_edges=set())
-    return poses
+    """The map the review solves from the scene's own edges, unchanged (what any first change re-solves from)."""
+    return solve_map(scene.poses, scene.edges, set())
 
 
 # ---- repairs, reused where the inputs are the same ------------------------------------------------------

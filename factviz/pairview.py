@@ -218,7 +218,7 @@ class PairPanel:
     def _texts(self) -> None:
         s = self.review.states[self.k]
         e, p = s.edge, s.prediction
-        still = " · still flagged" if s.status in ("fixed", "changed") and not s.settled else ""
+        still = " · still flagged" if s.still_flagged else ""
         self.header_md.content = (f"**Edge {e.target}→{e.source}** · {e.kind} · {s.status}{still} · "
                                   f"revision {s.revision}")  # fmt: skip
         self.probs_html.content = probability_bars_html(p.probabilities if p else [0.0] * 5,

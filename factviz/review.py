@@ -69,6 +69,11 @@ class EdgeState:
         return self.status in ("accepted", "fixed", "changed")
 
     @property
+    def still_flagged(self) -> bool:
+        """Applied (fixed or changed) and still flagged by FACT: it stays in the queue."""
+        return self.status in ("fixed", "changed") and flagged(self.prediction)
+
+    @property
     def settled(self) -> bool:
         """Reviewed and done with: accepted, rejected, or applied and no longer flagged (else it stays queued)."""
         return self.status in ("accepted", "rejected") or (self.status != "unreviewed" and not flagged(self.prediction))
@@ -559,18 +564,13 @@ class Review:
 
     def _recompute(self) -> None:
         """Solve the map from the active edges; mark the edges whose implied transform moved; redo the evidence."""
-        from fact.mapping.posegraph import optimise_pose_graph, rechain
-
         self._evidence()
         old = self.poses
         if not self._done:
             new = np.array(self.scene.poses, dtype=np.float64)
         else:
             active = [s.edge for s in self.states if s.active]
-            new = rechain(self.scene.poses, active)
-            if self.has_loops:
-                hard = {s.edge.key for s in self.states if s.expert}
-                new = optimise_pose_graph(new, active, fixed=(0,), hard_edges=hard)
+            new = solve_map(self.scene.poses, active, {s.edge.key for s in self.states if s.expert})
         self.poses = new
         for k, s in enumerate(self.states):
             e = s.edge
@@ -624,6 +624,17 @@ def _probs(p: EdgePrediction | None) -> list[float] | None:
 def flagged(pred: EdgePrediction | None) -> bool:
     """Whether a prediction puts the edge in a bad class (epsilon >= 0.25 m)."""
     return pred is not None and pred.predicted_class >= BAD_CLASS
+
+
+def solve_map(poses: np.ndarray, edges: list[Edge], hard: set[tuple[int, int]]) -> np.ndarray:
+    """The map of a graph: its poses re-chained along the edges, then optimised when there are loop closures,
+    with the ``hard`` edges (the expert's) as hard constraints."""
+    from fact.mapping.posegraph import optimise_pose_graph, rechain
+
+    new = rechain(poses, edges)
+    if any(e.kind == "loop" for e in edges):
+        new = optimise_pose_graph(new, edges, fixed=(0,), hard_edges=hard)
+    return new
 
 
 def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:

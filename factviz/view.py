@@ -43,7 +43,7 @@ def queue_label(rank: int, k: int, review) -> str:
     s = review.states[k]
     p = s.prediction
     score = "unscored" if p is None else f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}"
-    still = ", still flagged" if s.status in ("fixed", "changed") and not s.settled else ""
+    still = ", still flagged" if s.still_flagged else ""
     status = "" if s.status == "unreviewed" else f" [{s.status}{still}]"
     evidence = "".join(f" ⚠{f}" for f in review.flags(k) if f != "fact")
     return f"{rank + 1}. {s.edge.target}→{s.edge.source} {s.edge.kind} {score}{evidence}{status}"
