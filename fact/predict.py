@@ -9,7 +9,7 @@ import multiprocessing as mp
 import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,9 @@ class EdgePrediction:
     predicted_class: int
     expected_error_m: float
     entropy: float
+    # m that GICP re-registration from this T moves it (fact.mapping.evidence.registration_drift): evidence of
+    # the registration, measured by `fact predict` on the scene's own edges; None where not measured
+    drift_m: float | None = None
 
     @property
     def p_bad(self) -> float:
@@ -125,25 +128,40 @@ def _features_job(k: int) -> PairFeatures | None:
         return None
 
 
+def _edge_job(k: int) -> tuple[PairFeatures | None, float | None]:
+    """An edge's features and its registration drift (None where the registration fails)."""
+    from fact.mapping.evidence import registration_drift
+    from fact.mapping.registration import crop_range
+
+    scene, e = _JOB["scene"], _JOB["edges"][k]
+    try:
+        drift = registration_drift(crop_range(scene.scans[e.source].points, scene.sensor),
+                                   crop_range(scene.scans[e.target].points, scene.sensor), e.T, num_threads=1)  # fmt: skip
+    except FactError:
+        drift = None
+    return _features_job(k), drift
+
+
 def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
                   progress: bool = True, batch: int = 8, callback=None) -> list[EdgePrediction | None]:  # fmt: skip
-    """Score edges (default all) of a scene, features in parallel over the cores; None where unscorable."""
+    """Score edges (default all) of a scene, features and registration drift in parallel over the cores; None
+    where unscorable."""
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
     out: list[EdgePrediction | None] = [None] * len(edges)
-    pending: list[tuple[int, PairFeatures]] = []
+    pending: list[tuple[int, PairFeatures, float | None]] = []
 
     def flush() -> None:
         if pending:
-            probs = predictor.pair_probabilities([f for _, f in pending])
-            for (k, _), p in zip(pending, probs):
-                out[k] = summarise(p, edges[k].target, edges[k].source, edges[k].kind)
+            probs = predictor.pair_probabilities([f for _, f, _ in pending])
+            for (k, _, drift), p in zip(pending, probs):
+                out[k] = replace(summarise(p, edges[k].target, edges[k].source, edges[k].kind), drift_m=drift)
             pending.clear()
 
     with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
-        for k, f in enumerate(parallel_edge_features(scene, predictor, edges, workers)):
+        for k, (f, drift) in enumerate(parallel_edge_features(scene, predictor, edges, workers, _edge_job)):
             if f is not None:
-                pending.append((k, f))
+                pending.append((k, f, drift))
             if len(pending) >= batch:
                 flush()
             bar.update()
@@ -153,14 +171,15 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
     return out
 
 
-def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int):
-    """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers."""
+def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int, job=_features_job):
+    """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers (or what ``job``
+    of an edge index returns)."""
     _JOB.update(scene=scene, edges=edges, predictor=predictor)
     # Unlike multiprocessing.Pool, which waits forever for a worker that died, the executor raises.
     ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
     done = 0
     try:
-        for f in ex.map(_features_job, range(len(edges))):
+        for f in ex.map(job, range(len(edges))):
             yield f
             done += 1
     except BrokenProcessPool:

@@ -3,6 +3,9 @@ FACT, the same classifier that flagged the edge; the best by FACT's verdict is p
 
 A candidate improves on the edge's measurement only when FACT's expected error drops by at least
 IMPROVE_RELATIVE of it and IMPROVE_ABS_M (``improves``); a proposal that does not is shown as "no improvement".
+An edge that only the graph's evidence flags (fact.triage: a registration that moves on, loops that disagree,
+an impossible motion) has an error FACT does not see, typically a slide along a weak axis: there a candidate
+is better when it moves the edge and FACT's verdict holds (``holds``), and the graph decides along the axis.
 Where the target scan is weakly constrained (fact.mapping.degeneracy), the translation along its weak axis is
 taken from the motion model, when there is one: no registration can see a slide along that axis.
 """
@@ -61,6 +64,16 @@ def improves(after: EdgePrediction | None, before: EdgePrediction | None) -> boo
         return True
     gain = before.expected_error_m - after.expected_error_m
     return gain >= max(IMPROVE_ABS_M, IMPROVE_RELATIVE * before.expected_error_m)
+
+
+def holds(after: EdgePrediction | None, before: EdgePrediction | None) -> bool:
+    """Whether FACT scores ``after`` no worse than ``before``: the expected error up by less than the margins."""
+    if after is None:
+        return False
+    if before is None:
+        return True
+    rise = after.expected_error_m - before.expected_error_m
+    return rise < max(IMPROVE_ABS_M, IMPROVE_RELATIVE * before.expected_error_m)
 
 
 def rank_key(v: Verdict) -> tuple[float, float, float]:

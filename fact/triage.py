@@ -1,43 +1,80 @@
 """Which edges to look at first: FACT's verdict on the pair and the graph's evidence beyond it, together.
 
-The rule (not in the paper): an edge is suspect when any of three sources flags it: FACT (predicted class
->= I3), kinematics (the motion the edge implies is beyond the vehicle's limits, fact.mapping.evidence) or the
-loops (it is picked to explain inconsistent cycles, and the loops narrow the culprit down to at most
-MAX_TIED edges: one long cycle that only says "one of these twenty" accuses none of them). Suspects come first, the more sources the earlier; among
-equals, the stronger evidence (P(>= I3), or how far beyond the limits the motion is), then the larger expected
-error.
-FACT cannot see a slide along a direction the scan does not constrain; timestamps and loops can.
+The rule (not in the paper): an edge is suspect when any of five sources flags it:
+- fact: the predicted class is >= I3;
+- registration: GICP re-registration from the edge's estimate moves it by DRIFT_M or more (the registration
+  had not converged; fact.mapping.evidence.registration_drift);
+- map: with loop closures, the solved map places the edge's source MAP_MOVE_M or more from its measurement.
+  The solve spreads a cycle's residual over its weakly constrained edges, good ones beside the bad, so the
+  bar is the open class's bound, not I3's;
+- kinematics: the motion the edge implies is beyond the vehicle's limits against trusted neighbours (those
+  no other source flags), fact.mapping.evidence;
+- cycles: it is picked to explain inconsistent cycles, and the loops narrow the culprit down to at most
+  MAX_TIED edges (one long cycle that only says "one of these twenty" accuses none of them).
+Suspects come first, the more sources the earlier; among equals, the stronger evidence (P(>= I3), or a
+measure's ratio to its bar, halved: twice the bar counts as certain), then the larger expected error.
+FACT cannot see a slide along a direction the scan does not constrain; loops, timestamps and a registration
+that moves on can.
 """
 
 from __future__ import annotations
 
-from fact.geometry import BAD_CLASS
+from dataclasses import dataclass
+
+from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M
 from fact.mapping.evidence import CycleEvidence, KinematicEvidence
 from fact.predict import EdgePrediction
 
 MAX_TIED = 3
+DRIFT_M = CLASS_BOUNDS_M[BAD_CLASS - 1]  # 0.25 m
+MAP_MOVE_M = CLASS_BOUNDS_M[-1]  # 0.5 m
 
 
-def flags(pred: EdgePrediction | None, kin: KinematicEvidence | None, cyc: CycleEvidence | None) -> tuple[str, ...]:
-    """The sources that flag an edge: "fact", "kinematics", "cycles"."""
+@dataclass(frozen=True)
+class Evidence:
+    """Everything the queue knows of one edge."""
+
+    prediction: EdgePrediction | None = None
+    kinematics: KinematicEvidence | None = None
+    cycles: CycleEvidence | None = None
+    map_m: float | None = None  # fact.mapping.evidence.map_disagreement; None without loops
+
+    @property
+    def drift_m(self) -> float | None:
+        return None if self.prediction is None else self.prediction.drift_m
+
+
+def pair_flags(ev: Evidence) -> tuple[str, ...]:
+    """The sources that need no neighbour: "fact", "registration", "map"."""
     out = []
-    if pred is not None and pred.predicted_class >= BAD_CLASS:
+    if ev.prediction is not None and ev.prediction.predicted_class >= BAD_CLASS:
         out.append("fact")
-    if kin is not None and kin.implausible:
+    if ev.drift_m is not None and ev.drift_m >= DRIFT_M:
+        out.append("registration")
+    if ev.map_m is not None and ev.map_m >= MAP_MOVE_M:
+        out.append("map")
+    return tuple(out)
+
+
+def flags(ev: Evidence) -> tuple[str, ...]:
+    """The sources that flag an edge: "fact", "registration", "map", "kinematics", "cycles"."""
+    out = list(pair_flags(ev))
+    if ev.kinematics is not None and ev.kinematics.implausible:
         out.append("kinematics")
-    if cyc is not None and cyc.suspect and cyc.tied <= MAX_TIED:
+    if ev.cycles is not None and ev.cycles.suspect and ev.cycles.tied <= MAX_TIED:
         out.append("cycles")
     return tuple(out)
 
 
-def priority(
-    pred: EdgePrediction | None, kin: KinematicEvidence | None = None, cyc: CycleEvidence | None = None
-) -> tuple[float, float, float]:
-    """Sort key, larger is worse: the number of flagging sources; the strength of the evidence, P(>= I3) or, for
-    an implausible motion, half its ratio to the limits (twice the limit counts as certain); the expected error."""
-    if pred is None and kin is None:
+def priority(ev: Evidence) -> tuple[float, float, float]:
+    """Sort key, larger is worse: the number of flagging sources; the strength of the strongest evidence;
+    the expected error."""
+    pred, kin = ev.prediction, ev.kinematics
+    if pred is None and kin is None and ev.map_m is None:
         return (0.0, -1.0, -1.0)
     strength = -1.0 if pred is None else pred.p_bad
-    if kin is not None and kin.implausible:
-        strength = max(strength, min(kin.ratio, 2.0) / 2.0)
-    return (float(len(flags(pred, kin, cyc))), strength, -1.0 if pred is None else pred.expected_error_m)
+    measures = ((ev.drift_m, DRIFT_M), (ev.map_m, MAP_MOVE_M), (kin and kin.implausible and kin.ratio, 1.0))
+    for value, bar in measures:
+        if value and value >= bar:
+            strength = max(strength, min(value / bar, 2.0) / 2.0)
+    return (float(len(flags(ev))), strength, -1.0 if pred is None else pred.expected_error_m)

@@ -3,10 +3,10 @@
 Three measurements on one scene with ground truth, each from the untouched review (no journal is read or written):
 - fix every flagged edge: ATE before, after ``Review.fix_flagged("repair")`` (the product) and after
   ``fix_flagged("gt")`` on the same edges (the paper's comparison), undone between them;
-- detection: recall and precision of the queue's flag (FACT, kinematics or loops) and of FACT's class alone
+- detection: recall and precision of the queue's flag (FACT or the graph's evidence) and of FACT's class alone
   for edges whose true error is >= 0.25 m;
 - the review-budget curve: ATE against the number of edges reviewed one at a time by the product
-  (``propose_repair``, applied when FACT scores it better), in four orders: the queue's (FACT and the graph's
+  (``propose_repair``, applied when it is better, Review._improves), in four orders: the queue's (FACT and the graph's
   evidence), FACT alone (P(>= I3), then expected error), random (seeded) and the oracle's (true error).
 
 Ground truth only scores (DESIGN.md): the review, its queue and its repairs never see it; the oracle order and
@@ -132,7 +132,7 @@ def fix_all(review: Review, log: Log = _quiet) -> dict:
         review.undo()
     worse = sum(c["eps_after"] > c["eps_before"] for c in changed)
     return {
-        "n_flagged": n_flagged,  # FACT class >= I3, unsettled: the edges both variants work on
+        "n_flagged": n_flagged,  # suspects (FACT or the graph's evidence), unsettled: the edges both variants work on
         "before": before,
         "repair": {
             **repaired,
@@ -160,11 +160,11 @@ def _detection(bad: np.ndarray, hit: np.ndarray) -> dict:
 
 
 def detection(review: Review, true_eps: list[float]) -> dict:
-    """Recall and precision, over all edges, for true error >= BAD_M of the queue's flag (FACT, kinematics or
-    loops: Review.flags non-empty) and of FACT's class alone."""
+    """Recall and precision, over all edges, for true error >= BAD_M of the queue's flag (FACT or the graph's
+    evidence: Review.flags non-empty) and of FACT's class alone."""
     bad = np.asarray(true_eps) >= BAD_M
     fl = [review.flags(k) for k in range(len(review))]
-    sources = {src: int(sum(src in f for f in fl)) for src in ("fact", "kinematics", "cycles")}
+    sources = {src: int(sum(src in f for f in fl)) for src in ("fact", "registration", "map", "kinematics", "cycles")}
     return {"threshold_m": BAD_M, "n_edges": len(bad), "n_bad": int(bad.sum()), "flagged_by": sources,
             "any": _detection(bad, np.array([bool(f) for f in fl])),
             "fact": _detection(bad, np.array(["fact" in f for f in fl]))}  # fmt: skip
@@ -312,7 +312,7 @@ def summary_lines(doc: dict) -> list[str]:
         f"still >= {BAD_M} m {rp['still_bad']}",
         f"    solved from the unchanged edges: {_f(doc['ate_solved_unchanged']['rmse'])} m",
         f"  detection of true error >= {det['threshold_m']} m ({det['n_bad']} of {det['n_edges']} edges):",
-        f"    FACT, kinematics or loops  recall {_f(det['any']['recall'], '.2f')}  precision "
+        f"    FACT or graph evidence     recall {_f(det['any']['recall'], '.2f')}  precision "
         f"{_f(det['any']['precision'], '.2f')}  ({det['any']['flagged']} flagged)",
         f"    FACT's class alone         recall {_f(det['fact']['recall'], '.2f')}  precision "
         f"{_f(det['fact']['precision'], '.2f')}  ({det['fact']['flagged']} flagged)",

@@ -49,8 +49,9 @@ class ExportPanel:
             has_gt = self.review.scene.gt_poses is not None
             variants = ("repair", "gt") if has_gt else ("repair",)
             gui.add_markdown(
-                "**Fix every edge flagged I3–I4**: 'repair' runs the candidate search on each and "
-                "applies what FACT scores better; 'gt' puts the ground truth in (the paper's demo)"
+                "**Fix every suspect edge** (I3–I4, or flagged by the graph's evidence): 'repair' runs the "
+                "candidate search on each and applies what is better (FACT's verdict; for a slide FACT cannot "
+                "see, the graph decides); 'gt' puts the ground truth in (the paper's demo)"
             )
             self.variant_dd = gui.add_dropdown("Variant", variants, initial_value="repair")
             self.fix_btn = gui.add_button("Fix every flagged edge", icon="tool", color="orange")

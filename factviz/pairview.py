@@ -65,9 +65,18 @@ def _describe(p: EdgePrediction | None) -> str:
     return "unscored" if p is None else f"I{p.predicted_class}"
 
 
-def evidence_lines(kin, cyc) -> list[str]:
-    """The graph's evidence on an edge (fact.mapping.evidence): the motion it implies, the loops through it."""
-    out = []
+def evidence_lines(ev) -> list[str]:
+    """The evidence beyond FACT on an edge (a fact.triage.Evidence): its registration's drift, how far the map
+    moves it, the motion it implies, the loops through it."""
+    from fact.triage import DRIFT_M, MAP_MOVE_M
+
+    out, kin, cyc = [], ev.kinematics, ev.cycles
+    if ev.drift_m is not None:
+        line = f"Re-registration from this estimate moves it {ev.drift_m:.2f} m"
+        out.append(f"⚠ **Registration not converged** · {line}" if ev.drift_m >= DRIFT_M else line)
+    if ev.map_m is not None:
+        line = f"The map solved with its loops moves it {ev.map_m:.2f} m"
+        out.append(f"⚠ **The loops disagree** · {line}" if ev.map_m >= MAP_MOVE_M else line)
     if kin is not None:
         acc = "" if kin.acceleration is None else f", {kin.acceleration:.1f} m/s² off its neighbours"
         line = (f"Motion ({kin.time_source}, {kin.dt:.2f} s): {kin.speed:.1f} m/s{acc}, yaw {kin.yaw_rate:.2f} rad/s, "
@@ -235,7 +244,7 @@ class PairPanel:
             axis = ", ".join(f"{x:.2f}" for x in c.axis)
             lines.append(f"⚠ **Weakly constrained** along ({axis}) in scan {e.target}'s frame (share {c.share:.3f}): "
                          "a slide along it looks aligned to this check and to re-registration")  # fmt: skip
-        lines += evidence_lines(self.review.kinematics[self.k], self.review.cycles[self.k])
+        lines += evidence_lines(self.review.evidence(self.k))
         eps = self.review.true_epsilon(self.k)
         if eps is not None:
             lines.append(f"**Ground truth (simulation only):** true ε {eps:.3f} m → class I{pcr_class(eps)}")

@@ -15,7 +15,8 @@ Semantics:
 - an expert edge keeps its information matrix (it is a hard constraint: only its T matters), but for a
   repair along a weak axis, where it keeps a trace of it (WEAK_AXIS_KEEP) so that the graph decides there;
 - an applied proposal makes the edge "fixed" only when FACT scores it better than the measurement
-  (fact.repair.improves); otherwise applying needs ``confirm`` and the edge is "changed";
+  (fact.repair.improves) or, for an edge only the graph's evidence flags, when it moves the edge and FACT's
+  verdict holds (fact.repair.holds); otherwise applying needs ``confirm`` and the edge is "changed";
 - listeners are called after every change, with the lock held and from any thread: they must only
   note that a redraw is due (no blocking, no other locks);
 - every action goes to the journal before it returns; reopening replays it (no re-scoring, no
@@ -39,10 +40,10 @@ from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import EdgePrediction, Predictor, summarise
-from fact.triage import flags, priority
+from fact.triage import Evidence, flags, pair_flags, priority
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
-# fixed: applied and FACT scores it better than before; changed: applied on the expert's word though FACT does not
+# fixed: applied and better than before (Review._improves); changed: applied on the expert's word though it is not
 Status = Literal["unreviewed", "accepted", "fixed", "changed", "rejected"]
 RegisterMethod = Literal["gicp", "icp_p2l"]
 MOVED_M = 0.01  # an implied transform moved by more than this (translation + 10 m x angle) is affected
@@ -97,7 +98,7 @@ class Proposal:
     fitness_after: float | None = None
     method: str = ""
     error: str = ""  # why it could not be scored (e.g. nothing co-visible)
-    improves: bool = False  # FACT scores it better than the measurement (fact.repair.improves)
+    improves: bool = False  # better than the measurement (Review._improves)
     candidates: list = field(default_factory=list)  # repair: fact.repair.Verdict of every candidate, best first
     note: str = ""  # e.g. the weak axis whose translation the motion model gave
     weak_axis: tuple[float, float, float] | None = None  # that axis (target frame): the graph decides along it
@@ -136,8 +137,8 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
     except (ValueError, KeyError, TypeError) as exc:
         warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", stacklevel=2)
         return None, "", ""
-    preds = [summarise(r["probabilities"], e.target, e.source, e.kind) if "probabilities" in r else None
-             for r, e in zip(rows, scene.edges)]  # fmt: skip
+    preds = [replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
+             if "probabilities" in r else None for r, e in zip(rows, scene.edges)]  # fmt: skip
     return preds, str(doc.get("model", "")), str(doc.get("model_id", ""))
 
 
@@ -201,21 +202,38 @@ class Review:
     def unscored(self) -> list[int]:
         return [k for k, s in enumerate(self.states) if s.prediction is None and s.active]
 
+    def evidence(self, k: int) -> Evidence:
+        """What FACT and the graph say of edge k now (fact.triage.Evidence)."""
+        return Evidence(self.states[k].prediction, self.kinematics[k], self.cycles[k], self.map_moves[k])
+
     def priority(self, k: int) -> tuple[float, ...]:
         """Sort key, larger is worse: FACT and the graph's evidence together (fact.triage.priority)."""
-        return priority(self.states[k].prediction, self.kinematics[k], self.cycles[k])
+        return priority(self.evidence(k))
 
     def flags(self, k: int) -> tuple[str, ...]:
-        """What flags edge k: "fact", "kinematics", "cycles" (fact.triage.flags)."""
-        return flags(self.states[k].prediction, self.kinematics[k], self.cycles[k])
+        """What flags edge k: "fact", "registration", "map", "kinematics", "cycles" (fact.triage.flags)."""
+        return flags(self.evidence(k))
 
-    def _evidence(self) -> None:
-        """Kinematic and cycle evidence of the edges as they are measured now (fact.mapping.evidence)."""
-        from fact.mapping.evidence import VehicleLimits, cycle_evidence, kinematic_evidence
+    def _solve(self) -> np.ndarray:
+        """The map of the active edges, expert edges hard (solve_map)."""
+        active = [s.edge for s in self.states if s.active]
+        return solve_map(self.scene.poses, active, {s.edge.key for s in self.states if s.expert})
+
+    def _evidence(self, solved: np.ndarray | None = None) -> None:
+        """The graph's evidence on the edges as they are measured now (fact.mapping.evidence): how far the solved
+        map (``solved``, solved here when None) moves each edge not the expert's, with loops; kinematics against
+        the neighbours nothing else flags; the loops' cycles."""
+        from fact.mapping.evidence import VehicleLimits, cycle_evidence, kinematic_evidence, map_disagreement
 
         edges = [s.edge for s in self.states]
+        moves: list[float | None] = [None] * len(edges)
+        if self.has_loops:
+            moved = map_disagreement(self._solve() if solved is None else solved, edges)
+            moves = [m if s.active and not s.expert else None for m, s in zip(moved, self.states)]
+        self.map_moves = moves
+        suspects = {k for k, (s, m) in enumerate(zip(self.states, moves)) if pair_flags(Evidence(s.prediction, map_m=m))}
         limits = VehicleLimits.from_dict(self.scene.meta.get("vehicle"))
-        self.kinematics = kinematic_evidence(self.scene, limits, edges=edges)
+        self.kinematics = kinematic_evidence(self.scene, limits, edges=edges, exclude=suspects)
         active = [s.active for s in self.states]
         self.cycles = [c if ok else None for c, ok in zip(cycle_evidence(self.scene, edges=edges), active)]
 
@@ -230,7 +248,7 @@ class Review:
     ) -> list[int]:
         """Edge indices, worst first, through the filters (confidence = probability of the predicted class;
         reviewed = settled: an applied edge that is still flagged counts as not reviewed; suspects: only edges that
-        FACT, kinematics or the loops flag)."""
+        FACT or the graph's evidence flags)."""
         out = []
         for k, s in enumerate(self.states):
             p = s.prediction
@@ -283,28 +301,39 @@ class Review:
             return None, None, str(exc)
         return summarise(probs, e.target, e.source, e.kind), feats, ""
 
-    def _improves(self, k: int, pred: EdgePrediction | None) -> bool:
-        from fact.repair import improves
+    def fact_blind(self, k: int) -> bool:
+        """Whether only the graph's evidence flags edge k (FACT does not see its error: fact.repair)."""
+        f = self.flags(k)
+        return bool(f) and "fact" not in f
 
-        return improves(pred, self.states[k].prediction)
+    def _improves(self, k: int, pred: EdgePrediction | None, T: np.ndarray | None = None) -> bool:
+        """FACT scores ``pred`` better than the measurement or, for an edge only the evidence flags, a ``T`` that
+        moves it keeps FACT's verdict (fact.repair.improves, holds)."""
+        from fact.repair import holds, improves
+
+        before = self.states[k].prediction
+        if improves(pred, before):
+            return True
+        moves = T is not None and not _same_pose(T, self.states[k].edge.T)
+        return moves and self.fact_blind(k) and holds(pred, before)
 
     def propose_snap(self, k: int, T: np.ndarray) -> Proposal:
         """The expert's hand-placed T for edge k, re-scored by FACT."""
         rev = self.states[k].revision
         pred, feats, err = self._score(k, np.asarray(T, dtype=np.float64))
         return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err,
-                        improves=self._improves(k, pred))  # fmt: skip
+                        improves=self._improves(k, pred, np.asarray(T, dtype=np.float64)))  # fmt: skip
 
     def repair_inputs(
         self, k: int, T_now: list[np.ndarray] | None = None, exclude: set[int] | None = None
     ) -> tuple[Edge, EdgePrediction | None, np.ndarray | None, np.ndarray | None]:
         """What the candidate search of edge k starts from: the edge (with ``T_now[k]`` when given), FACT's score of
         its measurement, the motion model's guess from the trusted edges around it (not in ``exclude``; default
-        the flagged edges not yet settled) and, with loops, the pose the map implies."""
+        the suspects not yet settled) and, with loops, the pose the map implies."""
         s = self.states[k]
         edge = s.edge if T_now is None else replace(s.edge, T=T_now[k])
         if exclude is None:
-            exclude = {j for j, o in enumerate(self.states) if flagged(o.prediction) and not o.settled}
+            exclude = {j for j, o in enumerate(self.states) if self.flags(j) and not o.settled}
         motion = self._motion_guess(k, exclude - {k}, T_now) if edge.kind == "odometry" else None
         implied = self.implied(k) if self.has_loops else None
         return edge, s.prediction, motion, implied
@@ -328,7 +357,8 @@ class Review:
                             candidates=r.verdicts, note=note)  # fmt: skip
         c = best.candidate
         return Proposal(k, "repair", c.T, best.prediction, rev, fitness_after=c.fitness, method=c.source,
-                        improves=r.improves, candidates=r.verdicts, note=note, weak_axis=r.weak_axis)  # fmt: skip
+                        improves=self._improves(k, best.prediction, c.T), candidates=r.verdicts, note=note,
+                        weak_axis=r.weak_axis)  # fmt: skip
 
     def propose_reregister(self, k: int, method: RegisterMethod = "gicp", init: np.ndarray | None = None) -> Proposal:
         """Re-register edge k from its current T (or from ``init``, e.g. a snapped pose), re-scored."""
@@ -345,19 +375,20 @@ class Review:
         res = reregister(src, tgt, init) if method == "gicp" else register(src, tgt, init, method, **kw)
         pred, feats, err = self._score(k, res.T)
         return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err,
-                        improves=self._improves(k, pred))  # fmt: skip
+                        improves=self._improves(k, pred, res.T))  # fmt: skip
 
     # ---- actions ---------------------------------------------------------------------------------
     def apply(self, proposal: Proposal, client: str = "", *, confirm: bool = False) -> Entry:
-        """Make a proposal the edge's measurement (an expert edge from now on): "fixed" when FACT scores it better
-        than before; one it does not needs ``confirm`` and leaves the edge "changed" (and queued while flagged)."""
+        """Make a proposal the edge's measurement (an expert edge from now on): "fixed" when it is better than
+        before (``_improves``); one that is not needs ``confirm`` and leaves the edge "changed" (queued while flagged)."""
         with self.lock:
             k = proposal.index
             self._check_revision(k, proposal.revision)
-            better = self._improves(k, proposal.prediction)
+            better = self._improves(k, proposal.prediction, proposal.T)
             if not better and not confirm:
-                raise NoImprovement("FACT scores the proposal no better than the measurement "
-                                    f"({_describe(self.states[k].prediction)} now, "
+                what = ("The proposal does not move the edge, or FACT scores it worse" if self.fact_blind(k)
+                        else "FACT scores the proposal no better than the measurement")
+                raise NoImprovement(f"{what} ({_describe(self.states[k].prediction)} now, "
                                     f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
             status = "fixed" if better else "changed"
             change = (proposal.T, proposal.prediction, status, proposal.weak_axis)
@@ -388,10 +419,11 @@ class Review:
         progress: Callable[[int, int], None] | None = None,
         max_rounds: int = 3,
     ) -> Entry | None:
-        """Every flagged edge not yet settled (class >= min_class) repaired in one undoable step.
+        """Every suspect edge not yet settled repaired in one undoable step: FACT's class >= min_class, or flagged
+        by the graph's evidence (fact.triage).
 
         'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison). 'repair' runs the
-        candidate search (fact.repair) on each and applies only what FACT scores better; it repeats over the edges
+        candidate search (fact.repair) on each and applies only what is better (``_improves``); it repeats over the edges
         left while a round improves any (a repaired neighbour gives the motion model a better guess). The entry's
         note says how many were improved, left unchanged (no other candidate) and refused (FACT judged no
         candidate better); ``last_fix_note`` keeps it also when nothing was applied (None is returned then).
@@ -403,8 +435,8 @@ class Review:
         if variant == "repair" and self.predictor is None:
             raise FactError("no model loaded: the candidate search needs FACT to judge its candidates")
         with self.lock:  # choose under the lock, compute outside it, commit under it if nothing changed
-            todo = [k for k in self.queue(reviewed=False) if self.states[k].active
-                    and (p := self.states[k].prediction) is not None and p.predicted_class >= min_class]  # fmt: skip
+            todo = [k for k in self.queue(reviewed=False) if self.states[k].active and (self.fact_blind(k) or (
+                    (p := self.states[k].prediction) is not None and p.predicted_class >= min_class))]  # fmt: skip
             revisions = {k: self.states[k].revision for k in todo}
             T_now = [s.edge.T for s in self.states]
         changes: dict[int, tuple] = {}
@@ -423,7 +455,7 @@ class Review:
                 for n, k in enumerate(left):
                     e, before, motion, implied = self.repair_inputs(k, T_now, set(left))
                     r = repair_edge(self.predictor, self.scene, e, before=before, motion=motion, implied=implied)
-                    if r.improves:
+                    if r.best is not None and self._improves(k, r.best.prediction, r.best.candidate.T):
                         T_now[k] = r.best.candidate.T
                         changes[k] = (T_now[k], r.best.prediction, "fixed", r.weak_axis)
                         improved = True
@@ -564,13 +596,10 @@ class Review:
 
     def _recompute(self) -> None:
         """Solve the map from the active edges; mark the edges whose implied transform moved; redo the evidence."""
-        self._evidence()
         old = self.poses
-        if not self._done:
-            new = np.array(self.scene.poses, dtype=np.float64)
-        else:
-            active = [s.edge for s in self.states if s.active]
-            new = solve_map(self.scene.poses, active, {s.edge.key for s in self.states if s.expert})
+        solved = self._solve() if self._done or self.has_loops else None
+        self._evidence(solved)
+        new = np.array(self.scene.poses, dtype=np.float64) if not self._done else solved
         self.poses = new
         for k, s in enumerate(self.states):
             e = s.edge
@@ -607,7 +636,8 @@ class Review:
                     pred = None if probs is None else summarise(probs, e.target, e.source, e.kind)
                     status = {"accept": "accepted", "reject": "rejected"}.get(en.action)
                     if status is None:  # an applied measurement: fixed only if FACT scored it better
-                        status = "fixed" if self._improves(k, pred) or en.note == "gt" else "changed"
+                        better = self._improves(k, pred, np.asarray(T, dtype=np.float64))
+                        status = "fixed" if better or en.note == "gt" else "changed"
                     changes[k] = (np.asarray(T, dtype=np.float64), pred, status, axis)
                 self._commit(en.action, changes, en.client, en.note)
                 self._done[-1].entry = en

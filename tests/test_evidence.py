@@ -13,9 +13,12 @@ from fact.mapping.evidence import (
     cycle_evidence,
     kinematic_evidence,
     loop_cycles,
+    map_disagreement,
     motion_model_guess,
+    registration_drift,
     scan_times,
 )
+from test_registration import make_scan, make_world
 from fact.mapping.posegraph import rechain
 from fact.sensors import HDL64E
 
@@ -239,3 +242,42 @@ def test_loops_between_unlinked_parts_have_no_cycle():
     scene = laps([0])
     del scene.edges[10]  # odometry (10, 11) gone: scans 0 and 20 no longer linked
     assert loop_cycles(scene) == [] and cycle_evidence(scene) == [None] * len(scene.edges)
+
+
+# ---- the map and the registration ----------------------------------------------------------------------
+def test_map_disagreement_is_the_slide_against_the_true_map():
+    poses, t = drive(20)
+    scene = scene_of(poses, t)
+    slide(scene, 7, (2.0, 0.0, 0.0))
+    moved = map_disagreement(poses, scene.edges)
+    assert moved[7] == pytest.approx(2.0, abs=1e-9)
+    assert max(moved[:7] + moved[8:]) < 1e-9
+
+
+def test_a_loop_moves_the_weakly_constrained_bad_edge_and_the_review_flags_it():
+    """A corridor: odometry edge 7 has next to no information along the travel (x) and is 2 m short there;
+    loops from the first scans to the last hold the true length. The solved map takes the 2 m back into edge
+    7 and leaves the others: the review's "map" source flags edge 7 alone."""
+    from factviz.review import Review
+
+    poses, t = drive(20)
+    scene = scene_of(poses, t, loops=[(0, 19), (1, 18), (2, 17)])
+    slide(scene, 7, (-2.0, 0.0, 0.0))
+    weak = np.eye(6)
+    weak[3, 3] = 1e-6
+    scene.edges[7] = replace(scene.edges[7], information=weak)
+    review = Review(scene)
+    assert review.map_moves[7] == pytest.approx(2.0, abs=0.05)
+    assert max(m for k, m in enumerate(review.map_moves) if k != 7) < 0.05
+    assert [k for k in range(len(review)) if "map" in review.flags(k)] == [7]
+
+
+def test_registration_drift_is_the_offset_it_undoes():
+    rng = np.random.default_rng(1)
+    world = make_world(rng)
+    P0 = from_xyz_rpy(1.0, -2.0, 1.8, 0, 0, 0.3)
+    delta = from_xyz_rpy(0.6, -0.2, 0.0, 0.0, 0.0, np.deg2rad(2.0))
+    source, target = make_scan(world, P0 @ delta, rng), make_scan(world, P0, rng)
+    assert registration_drift(source, target, delta) < 0.02
+    off = delta @ make_T(np.eye(3), [0.3, 0.0, 0.0])
+    assert registration_drift(source, target, off) == pytest.approx(0.3, abs=0.02)

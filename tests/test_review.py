@@ -52,7 +52,10 @@ def _snap(review: Review, k: int, T: np.ndarray) -> Proposal:
 def test_queue_is_worst_first_and_filters():
     r = Review(_scene(), _preds(_scene()))
     q = r.queue()
-    assert q[0] == BAD and q[1] == 5 and len(q) == len(r)
+    assert q[0] == BAD and len(q) == len(r)
+    assert q.index(5) < min(q.index(k) for k in (0, 1, 2, 4, 6))  # I1 before the I0 odometry
+    # the one loop, 0.8 m off the chain through BAD, is what the robust solve gives way on: the map flags it
+    assert r.flags(len(r) - 1) == ("map",) and q[1] == len(r) - 1
     assert r.queue(classes={4}) == [BAD]
     assert r.queue(kinds={"loop"}) == [len(r) - 1]
     assert r.queue(min_confidence=0.95) == []

@@ -132,3 +132,31 @@ def test_a_weak_axis_repair_leaves_that_axis_to_the_graph(drive, tmp_path):
     assert along @ again.states[2].edge.information @ along == pytest.approx(
         WEAK_AXIS_KEEP * along @ r.scene.edges[2].information @ along
     )  # replayed from the journal: the scene's own information, the axis taken out again
+
+
+class BlindPredictor(TruthPredictor):
+    """A FACT that sees no error at all (a slide along a weak axis looks aligned to it): always I0."""
+
+    def score_pair(self, target_pts, source_pts, T, sensor):
+        return np.eye(5)[0], None
+
+
+def test_an_edge_only_the_registration_flags_is_fixed_when_the_repair_moves_it(drive):
+    from dataclasses import replace
+
+    r = _review(drive, {2: from_xyz_rpy(0.4, 0.0, 0.0, 0.0, 0.0, 0.0)})
+    r.predictor = BlindPredictor(drive)
+    for k, s in enumerate(r.states):  # FACT blind on every edge; the registration moves edge 2 on by 0.4 m
+        s.prediction = replace(summarise(np.eye(5)[0], s.edge.target, s.edge.source, s.edge.kind),
+                               drift_m=0.4 if k == 2 else 0.0)  # fmt: skip
+    r._recompute()
+    assert r.flags(2) == ("registration",) and r.fact_blind(2) and not r.flags(1)
+    same = r.propose_snap(2, r.states[2].edge.T)  # moves nothing: no fix though FACT's verdict holds
+    assert not same.improves
+    with pytest.raises(NoImprovement, match="does not move the edge"):
+        r.apply(same)
+    p = r.propose_repair(2)
+    assert p.improves and p.prediction.predicted_class == 0
+    r.apply(p)
+    assert r.states[2].status == "fixed" and r.true_epsilon(2) < 0.03 and not r.flags(2)
+    assert not r.propose_repair(1).improves  # an edge nothing flags: FACT alone judges, and sees no gain

@@ -1,4 +1,5 @@
-"""Evidence beyond the pair: kinematic plausibility of odometry edges and cycle residuals through loops.
+"""Evidence beyond the pair: kinematic plausibility of odometry edges, cycle residuals through loops, how far
+the solved map moves an edge, and whether the edge's registration holds it in place.
 
 A slide along a corridor or open road leaves the clouds overlapping as well as before (a weakly constrained
 scan, fact.mapping.degeneracy), so FACT cannot see it; the scan times and the loop closures can.
@@ -20,6 +21,17 @@ a drift share of the path length. Localisation: an edge on a consistent cycle is
 picked greedily among the rest, the edges on the most not yet explained inconsistent cycles, ties all taken
 (``tied``: the edges the loops cannot tell apart). Errors that cancel within a cycle (a misplaced scan's two
 edges) clear each other there; a greedy explanation can mask a second error on the same cycles.
+
+The map: the pose graph solved with its loops spreads each cycle's residual over the edges in proportion to
+their covariance, so the weakly constrained edges of a corridor take what the loops say of them, where the
+cycles' localisation ties. ``map_disagreement`` is how far the solved map places an edge's source from where
+the edge's measurement does.
+
+Registration drift: GICP coarse to fine from an edge's own estimate (fact.mapping.registration.reregister)
+lands where the pair's geometry puts its optimum. An odometry that ran out of iterations along a weak axis
+(a slow start from rest on an open road) stops short of it, and the re-registration moves on;
+``registration_drift`` is that move. A registration that converged to a wrong optimum stays there: drift
+cannot see it, the map or FACT may.
 """
 
 from __future__ import annotations
@@ -296,3 +308,17 @@ def cycle_evidence(
             suspects.get(k, 0), own and own.residual_m, own and own.residual_rad,
         )  # fmt: skip
     return out
+
+
+def map_disagreement(poses: np.ndarray, edges: Sequence[Edge]) -> list[float]:
+    """Per edge, how far (m) the map ``poses`` places the source scan from where the measurement does: the
+    translation of T_i_j^-1 P_i^-1 P_j, in the source frame."""
+    return [float(np.linalg.norm((invert(e.T) @ relative(poses[e.target], poses[e.source]))[:3, 3])) for e in edges]
+
+
+def registration_drift(source: np.ndarray, target: np.ndarray, T: np.ndarray, num_threads: int = 2) -> float:
+    """How far (m) GICP re-registration from T moves the source scan: the translation of T^-1 T_reregistered.
+    Clouds as the registration takes them (range-cropped, sensor frames)."""
+    from fact.mapping.registration import reregister
+
+    return float(np.linalg.norm((invert(T) @ reregister(source, target, T, num_threads=num_threads).T)[:3, 3]))

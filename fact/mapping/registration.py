@@ -330,11 +330,18 @@ FINE = {"voxel": 0.1, "max_corr": 0.3}
 
 
 def reregister(
-    source: np.ndarray, target: np.ndarray, init: np.ndarray, *, coarse: bool = False, prepared: dict | None = None
+    source: np.ndarray,
+    target: np.ndarray,
+    init: np.ndarray,
+    *,
+    coarse: bool = False,
+    prepared: dict | None = None,
+    num_threads: int = 2,
 ) -> RegResult:
     """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported).
-    ``prepared`` (a dict for one pair, see _gicp_cloud) shares the clouds' preparation between calls."""
-    quick = {"information": "small_gicp", "prepared": prepared}  # the stages before the last: only their T is used
+    ``prepared`` (a dict for one pair, see _gicp_cloud) shares the clouds' preparation between calls; in a forked
+    worker take ``num_threads=1`` (OpenMP's thread pool does not survive a fork)."""
+    quick = {"information": "small_gicp", "prepared": prepared, "num_threads": num_threads}  # only their T is used
     guess = register(source, target, init, "gicp", **COARSE, **quick).T if coarse else init
     guess = register(source, target, guess, "gicp", **quick).T
-    return register(source, target, guess, "gicp", **FINE, prepared=prepared)
+    return register(source, target, guess, "gicp", **FINE, prepared=prepared, num_threads=num_threads)
