@@ -4,28 +4,34 @@ FACT, the same classifier that flagged the edge; the best by FACT's verdict is p
 A candidate improves on the edge's measurement only when FACT's expected error drops by at least
 IMPROVE_RELATIVE of it and IMPROVE_ABS_M (``improves``); a proposal that does not is shown as "no improvement".
 An edge that only the graph's evidence flags (fact.triage: a registration that moves on, loops that disagree,
-an impossible motion) has an error FACT does not see, typically a slide along a weak axis: there a candidate
-is better when it moves the edge and FACT's verdict holds (``holds``), and the graph decides along the axis.
-Where the target scan is weakly constrained (fact.mapping.degeneracy), the translation along its weak axis is
-taken from the motion model, when there is one: no registration can see a slide along that axis.
+an impossible motion) has an error FACT does not see, typically a slide along a weak axis: it is better when
+it moves the edge and FACT's verdict holds (``holds``). There, and wherever the target scan is weakly
+constrained (FACT cannot tell the registration's optima along the axis apart), the proposal is the candidate
+FACT's verdict holds for nearest to the motion model's guess.
+Where the target scan is weakly constrained (fact.mapping.degeneracy), one candidate takes the translation along
+its weak axis from the motion model, when there is one: a registration may not see a slide along that axis.
+Applied, it leaves that axis to the pose graph. A weak scan is rarely flat: its registration has local optima
+along the axis (a corridor's doors and lights), and the refined starts are kept beside it.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from fact.errors import FactError
+from fact.geometry import BAD_CLASS
 from fact.io.scene import Edge, Scene
-from fact.mapping.candidates import Candidate, keep_along_axis, refine_hypotheses
+from fact.mapping.candidates import Candidate, keep_along_axis, pose_distance, refine_hypotheses
 from fact.mapping.degeneracy import scan_constraint
 from fact.mapping.registration import crop_range
 from fact.predict import EdgePrediction, Predictor, summarise
 
 IMPROVE_RELATIVE = 0.1
 IMPROVE_ABS_M = 0.01
+WEAK_SOURCE = "motion, weak axis"  # the candidate whose translation along the weak axis the motion model gave
 
 
 @dataclass
@@ -67,13 +73,12 @@ def improves(after: EdgePrediction | None, before: EdgePrediction | None) -> boo
 
 
 def holds(after: EdgePrediction | None, before: EdgePrediction | None) -> bool:
-    """Whether FACT scores ``after`` no worse than ``before``: the expected error up by less than the margins."""
+    """Whether FACT's verdict holds at ``after``: it does not flag it (class < I3) and calls it at most one class
+    worse than ``before`` (FACT's calls are within one class of the truth on ~95 % of pairs)."""
     if after is None:
         return False
-    if before is None:
-        return True
-    rise = after.expected_error_m - before.expected_error_m
-    return rise < max(IMPROVE_ABS_M, IMPROVE_RELATIVE * before.expected_error_m)
+    limit = BAD_CLASS - 1 if before is None else min(BAD_CLASS - 1, before.predicted_class + 1)
+    return after.predicted_class <= limit
 
 
 def rank_key(v: Verdict) -> tuple[float, float, float]:
@@ -91,11 +96,16 @@ def repair_edge(
     motion: np.ndarray | None = None,
     implied: np.ndarray | None = None,
     global_search: bool = True,
+    near: np.ndarray | None = None,
 ) -> Repair:
     """Candidates for ``edge`` from its measurement, the motion model's guess (``motion``), the pose the map
     implies (``implied``, e.g. through loops) and a global registration, each refined and scored by FACT.
 
-    ``before`` is FACT's verdict on the measurement (scored here when not given).
+    Where the target scan is weakly constrained and there is a motion guess, one more candidate takes the
+    motion-start result's translation along the weak axis from the motion model (WEAK_SOURCE). The best is
+    FACT's (rank_key) or, given ``near`` (where FACT cannot see the error or tell the optima along a weak axis
+    apart), the candidate FACT's verdict holds for nearest to ``near``: of the registration's local optima, the
+    one the evidence points at. ``before`` is FACT's verdict on the measurement (scored here when not given).
     """
     t0 = time.perf_counter()
     if before is None:
@@ -109,14 +119,15 @@ def repair_edge(
     target = crop_range(scene.scans[edge.target].points, scene.sensor)
     candidates = refine_hypotheses(source, target, inits, global_search=global_search)
     constraint = scan_constraint(scene, edge.target)
-    weak = constraint.axis if constraint.weak and motion is not None else None
-    verdicts = []
-    for c in candidates:
-        if weak is not None:
-            c.T = keep_along_axis(c.T, motion, np.asarray(weak))
-        pred, err = _score(predictor, scene, edge, c.T)
-        verdicts.append(Verdict(c, pred, err))
+    if constraint.weak and motion is not None:
+        base = next(c for c in candidates if "motion" in (c.source, *c.also_from))
+        T = keep_along_axis(base.T, motion, np.asarray(constraint.axis))
+        candidates.append(replace(base, source=WEAK_SOURCE, T=T, also_from=[]))
+    verdicts = [Verdict(c, *_score(predictor, scene, edge, c.T)) for c in candidates]
     verdicts.sort(key=rank_key)
+    if near is not None:
+        verdicts.sort(key=lambda v: (not holds(v.prediction, before), pose_distance(v.candidate.T, near)))
+    weak = constraint.axis if verdicts and verdicts[0].candidate.source == WEAK_SOURCE else None
     return Repair(edge, before, verdicts, weak, time.perf_counter() - t0)
 
 

@@ -118,7 +118,8 @@ def fix_all(review: Review, log: Log = _quiet) -> dict:
         for key in entry.edges:
             k = review.index[tuple(key)]
             changed.append({"edge": list(key), "eps_before": review.true_epsilon(k, review.original[k].edge.T),
-                            "eps_after": review.true_epsilon(k)})  # fmt: skip
+                            "eps_after": review.true_epsilon(k),
+                            "eps_map_after": review.true_epsilon(k, review.implied(k))})  # fmt: skip
         review.undo()
     counts = _note_counts(entry.note) if entry is not None else {"improved": 0, "unchanged": None, "refused": None}
     log(f"fix flagged by repair: {len(changed)} changed, ATE {before['rmse']:.3f} -> {repaired['rmse']:.3f} m "
@@ -130,7 +131,9 @@ def fix_all(review: Review, log: Log = _quiet) -> dict:
     if gt_entry is not None:
         n_flagged = len(gt_entry.edges)
         review.undo()
-    worse = sum(c["eps_after"] > c["eps_before"] for c in changed)
+    # worse: the pair as the repaired map places it (along a released weak axis the graph, not the measurement,
+    # decides) further off than the measurement was
+    worse = sum(c["eps_map_after"] > c["eps_before"] for c in changed)
     return {
         "n_flagged": n_flagged,  # suspects (FACT or the graph's evidence), unsettled: the edges both variants work on
         "before": before,
@@ -141,7 +144,7 @@ def fix_all(review: Review, log: Log = _quiet) -> dict:
             "changed": len(changed),
             "worse": worse,
             "worse_share": worse / len(changed) if changed else None,
-            "still_bad": sum(c["eps_after"] >= BAD_M for c in changed),
+            "still_bad": sum(c["eps_map_after"] >= BAD_M for c in changed),
             "edges": changed,
         },  # fmt: skip
         "gt": {**gt, "seconds": round(gt_s, 1)},

@@ -231,7 +231,9 @@ class Review:
             moved = map_disagreement(self._solve() if solved is None else solved, edges)
             moves = [m if s.active and not s.expert else None for m, s in zip(moved, self.states)]
         self.map_moves = moves
-        suspects = {k for k, (s, m) in enumerate(zip(self.states, moves)) if pair_flags(Evidence(s.prediction, map_m=m))}
+        suspects = {
+            k for k, (s, m) in enumerate(zip(self.states, moves)) if pair_flags(Evidence(s.prediction, map_m=m))
+        }
         limits = VehicleLimits.from_dict(self.scene.meta.get("vehicle"))
         self.kinematics = kinematic_evidence(self.scene, limits, edges=edges, exclude=suspects)
         active = [s.active for s in self.states]
@@ -348,7 +350,8 @@ class Review:
         with self.lock:
             rev = self.states[k].revision
             edge, before, motion, implied = self.repair_inputs(k)
-        r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied)
+        near = self._near(k, motion)
+        r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied, near=near)
         axis = "" if r.weak_axis is None else ", ".join(f"{a:.2f}" for a in r.weak_axis)
         note = f"translation along the weak axis ({axis}) from the motion model" if axis else ""
         best = r.best
@@ -386,8 +389,11 @@ class Review:
             self._check_revision(k, proposal.revision)
             better = self._improves(k, proposal.prediction, proposal.T)
             if not better and not confirm:
-                what = ("The proposal does not move the edge, or FACT scores it worse" if self.fact_blind(k)
-                        else "FACT scores the proposal no better than the measurement")
+                what = (
+                    "The proposal does not move the edge, or FACT scores it worse"
+                    if self.fact_blind(k)
+                    else "FACT scores the proposal no better than the measurement"
+                )
                 raise NoImprovement(f"{what} ({_describe(self.states[k].prediction)} now, "
                                     f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
             status = "fixed" if better else "changed"
@@ -450,17 +456,19 @@ class Review:
         else:
             unchanged: set[int] = set()
             for _ in range(max_rounds):
-                left = [k for k in todo if k not in changes]
+                # a change along a weak axis rests on the motion model alone: retried with its neighbours' repairs
+                left = [k for k in todo if k not in changes or changes[k][3] is not None]
                 improved = False
                 for n, k in enumerate(left):
                     e, before, motion, implied = self.repair_inputs(k, T_now, set(left))
-                    r = repair_edge(self.predictor, self.scene, e, before=before, motion=motion, implied=implied)
+                    r = repair_edge(self.predictor, self.scene, e, before=before, motion=motion, implied=implied,
+                                    near=self._near(k, motion))  # fmt: skip
                     if r.best is not None and self._improves(k, r.best.prediction, r.best.candidate.T):
+                        improved |= k not in changes or not _same_pose(r.best.candidate.T, T_now[k])
                         T_now[k] = r.best.candidate.T
                         changes[k] = (T_now[k], r.best.prediction, "fixed", r.weak_axis)
-                        improved = True
                         unchanged.discard(k)
-                    elif all(_same_pose(v.candidate.T, e.T) for v in r.verdicts):
+                    elif k not in changes and all(_same_pose(v.candidate.T, e.T) for v in r.verdicts):
                         unchanged.add(k)
                     if progress is not None:
                         progress(n + 1, len(left))
@@ -475,6 +483,12 @@ class Review:
             for k, rev in revisions.items():
                 self._check_revision(k, rev)
             return self._commit("fix_flagged", changes, client, note=note)
+
+    def _near(self, k: int, motion: np.ndarray | None) -> np.ndarray | None:
+        """Where the evidence puts edge k, for the repair's choice among the registration's optima (fact.repair):
+        the motion model's guess when FACT cannot see the error (only the evidence flags the edge) or cannot
+        tell the optima apart (the target scan is weakly constrained); else None (FACT's verdict chooses)."""
+        return motion if motion is not None and (self.fact_blind(k) or self.constraint(k).weak) else None
 
     def _motion_guess(self, k: int, exclude: set[int], T_now: list[np.ndarray] | None = None) -> np.ndarray | None:
         """Edge k's T by the motion model (fact.mapping.evidence.motion_model_guess) from the trusted edges

@@ -4,6 +4,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from test_registration import make_scan, make_world
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, make_T, relative, se3_exp, se3_log
@@ -18,7 +19,6 @@ from fact.mapping.evidence import (
     registration_drift,
     scan_times,
 )
-from test_registration import make_scan, make_world
 from fact.mapping.posegraph import rechain
 from fact.sensors import HDL64E
 

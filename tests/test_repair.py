@@ -18,7 +18,7 @@ from fact.mapping.candidates import (
 from fact.mapping.degeneracy import Constraint
 from fact.mapping.registration import crop_range
 from fact.predict import EdgePrediction, summarise
-from fact.repair import improves, repair_edge
+from fact.repair import WEAK_SOURCE, improves, repair_edge
 
 GROSS = from_xyz_rpy(6.0, 5.0, 0.3, 0.0, 0.0, np.radians(30))  # ~8 m and 30 deg
 
@@ -100,22 +100,33 @@ def test_improvement_rule():
     assert isinstance(i4, EdgePrediction)
 
 
-def test_weak_axis_translation_comes_from_the_motion_model(drive):
+class _Blind(TruthPredictor):
+    """A FACT that sees no error (as along a weak axis): I0 for every pose."""
+
+    def score_pair(self, target_pts, source_pts, T, sensor):
+        return np.eye(5)[0], None
+
+
+def test_weak_axis_candidate_takes_the_motion_model_along_the_axis_and_the_evidence_chooses(drive):
     T_true = drive.gt_relative(drive.edges[0])
     axis = np.array([1.0, 0.0, 0.0])
-    motion = T_true @ from_xyz_rpy(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    motion = T_true.copy()
     motion[:3, 3] += 0.7 * axis  # the motion model says 0.7 m further along the weak axis
     drive.constraints[0] = Constraint(0.001, tuple(axis))  # target scan 0 as if in a corridor along x
+    edge = Edge(0, 1, T_true, "odometry")
     try:
-        r = repair_edge(
-            TruthPredictor(drive), drive, Edge(0, 1, T_true, "odometry"), motion=motion, global_search=False
-        )
+        by_fact = repair_edge(TruthPredictor(drive), drive, edge, motion=motion, global_search=False)
+        by_evidence = repair_edge(_Blind(drive), drive, edge, motion=motion, global_search=False, near=motion)
     finally:
         drive.constraints.pop(0)
-    assert r.weak_axis == tuple(axis)
-    for v in r.verdicts:
-        assert v.candidate.T[0, 3] == pytest.approx(motion[0, 3], abs=1e-9)  # along the axis: the motion model's
-    assert abs(r.verdicts[0].candidate.T[1, 3] - T_true[1, 3]) < 0.03  # across it: the registration's
+    weak = next(v for v in by_fact.verdicts if v.candidate.source == WEAK_SOURCE)
+    assert weak.candidate.T[0, 3] == pytest.approx(motion[0, 3], abs=1e-9)  # along the axis: the motion model's
+    assert abs(weak.candidate.T[1, 3] - T_true[1, 3]) < 0.03  # across it: the registration's
+    # the scene is not really a corridor: GICP from the motion guess returns to the truth, which FACT prefers
+    assert by_fact.weak_axis is None and by_fact.best.candidate.source != WEAK_SOURCE
+    assert np.linalg.norm(by_fact.best.candidate.T[:3, 3] - T_true[:3, 3]) < 0.03
+    # a FACT that sees nothing: the candidate nearest the motion model's guess, whose weak axis the graph decides
+    assert by_evidence.best.candidate.source == WEAK_SOURCE and by_evidence.weak_axis == tuple(axis)
 
 
 def test_keep_along_axis_and_information_without_axis():
