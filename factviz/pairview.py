@@ -243,7 +243,8 @@ class PairPanel:
         if c.weak:
             axis = ", ".join(f"{x:.2f}" for x in c.axis)
             lines.append(f"⚠ **Weakly constrained** along ({axis}) in scan {e.target}'s frame (share {c.share:.3f}): "
-                         "a slide along it looks aligned to this check and to re-registration")  # fmt: skip
+                         "a slide along it looks aligned to FACT, and its registration may stop at a wrong "
+                         "optimum; the loops, the motion and re-registration below can tell")  # fmt: skip
         lines += evidence_lines(self.review.evidence(self.k))
         eps = self.review.true_epsilon(self.k)
         if eps is not None:
