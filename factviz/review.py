@@ -457,12 +457,13 @@ class Review:
             unchanged: set[int] = set()
             for _ in range(max_rounds):
                 # a change along a weak axis rests on the motion model alone: retried with its neighbours' repairs
+                # (without the global registration, which does not depend on them)
                 left = [k for k in todo if k not in changes or changes[k][3] is not None]
                 improved = False
                 for n, k in enumerate(left):
                     e, before, motion, implied = self.repair_inputs(k, T_now, set(left))
                     r = repair_edge(self.predictor, self.scene, e, before=before, motion=motion, implied=implied,
-                                    near=self._near(k, motion))  # fmt: skip
+                                    near=self._near(k, motion), global_search=k not in changes)  # fmt: skip
                     if r.best is not None and self._improves(k, r.best.prediction, r.best.candidate.T):
                         improved |= k not in changes or not _same_pose(r.best.candidate.T, T_now[k])
                         T_now[k] = r.best.candidate.T
