@@ -102,6 +102,19 @@ def test_reregister_reaches_the_reference_on_the_real_pair():
     assert eps < 0.025 and res.fitness > 0.8
 
 
+def test_registration_drift_on_the_real_pair_is_nil_at_the_reference_and_the_offset_off_it():
+    """The registration-drift evidence (fact.mapping.evidence) raises no false alarm on a good real pair."""
+    from fact.mapping.evidence import registration_drift
+    from fact.mapping.registration import crop_range
+    from fact.sensors import get_sensor
+
+    sensor = get_sensor("hdl32")
+    tgt, src = (crop_range(read_scan(p).points, sensor) for p in (TARGET, SOURCE))
+    T = read_transform(T_FILE)
+    assert registration_drift(src, tgt, T) < 0.02
+    assert registration_drift(src, tgt, T @ from_xyz_rpy(0.4, 0.0, 0.0, 0.0, 0.0, 0.0)) == pytest.approx(0.4, abs=0.03)
+
+
 def test_probe_refuses_nothing_to_inject():
     from fact.eval.probe import probe_pair
     from fact.sensors import get_sensor
