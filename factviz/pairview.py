@@ -68,7 +68,7 @@ def _describe(p: EdgePrediction | None) -> str:
 def evidence_lines(ev) -> list[str]:
     """The evidence beyond FACT on an edge (a fact.triage.Evidence): its registration's drift, how far the map
     moves it, the motion it implies, the loops through it."""
-    from fact.triage import DRIFT_M, MAP_MOVE_M
+    from fact.triage import DRIFT_M, MAP_MOVE_M, MAX_TIED
 
     out, kin, cyc = [], ev.kinematics, ev.cycles
     if ev.drift_m is not None:
@@ -91,8 +91,10 @@ def evidence_lines(ev) -> list[str]:
         own = "" if cyc.residual_m is None else f"; its own cycle closes to {cyc.residual_m:.2f} m"
         line = (f"Loops: {cyc.cycles} cycles through it, {cyc.inconsistent} inconsistent (smallest residual "
                 f"{cyc.min_residual_m:.2f} m){own}")  # fmt: skip
-        if cyc.suspect:
+        if cyc.suspect and cyc.tied <= MAX_TIED:
             line = f"⚠ **Loops point here** (one of {cyc.tied}) · " + line
+        elif cyc.suspect:  # too many to accuse any one (fact.triage): the map line above says more
+            line += f"; they implicate a stretch of {cyc.tied} edges, this one among them"
         out.append(line)
     return out
 
