@@ -21,6 +21,7 @@ CLASS_COLORS: np.ndarray = np.array(
 )
 UNSCORED_COLOR = np.array((150, 150, 150), np.uint8)
 REJECTED_COLOR = np.array((70, 50, 90), np.uint8)
+SUSPECT_COLOR = np.array((200, 60, 210), np.uint8)  # an edge only the graph's evidence flags (FACT sees no error)
 FILTERED_COLOR = np.array((175, 175, 175), np.uint8)  # points the co-visibility filter removed
 TARGET_COLOR = np.array((40, 110, 230), np.uint8)  # the pair inspector's target scan (P0)
 SOURCE_COLOR = np.array((245, 140, 20), np.uint8)  # ... and its source scan (P1)
@@ -46,9 +47,10 @@ def _hex(rgb: Sequence[int]) -> str:
 
 
 def legend_rows() -> list[tuple[str, str]]:
-    """(hex colour, label with its epsilon bounds) per class, then unscored and rejected."""
+    """(hex colour, label with its epsilon bounds) per class, then evidence-only suspects, unscored and rejected."""
     rows = [(_hex(CLASS_COLORS[k]), class_label(k)) for k in range(N_CLASSES)]
-    return rows + [(_hex(UNSCORED_COLOR), "unscored"), (_hex(REJECTED_COLOR), "rejected loop")]
+    return rows + [(_hex(SUSPECT_COLOR), "suspect by evidence beyond FACT (FACT sees no error)"),
+                   (_hex(UNSCORED_COLOR), "unscored"), (_hex(REJECTED_COLOR), "rejected loop")]  # fmt: skip
 
 
 def legend_html() -> str:

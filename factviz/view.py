@@ -16,6 +16,7 @@ from fact.predict import EdgePrediction
 from factviz.draw import (
     REJECTED_COLOR,
     SELECTED_COLOR,
+    SUSPECT_COLOR,
     batched_wxyz_position,
     class_color,
     colormap,
@@ -242,8 +243,8 @@ class ClientView:
             [EDGE_RADIUS["rejected" if not states[k].active else states[k].edge.kind] for k in ks]
         )
         radius = np.maximum(radius, 2.5 * AXES_RADIUS_M)  # the poses' red x axes stay inside the tubes
-        colours = np.array([REJECTED_COLOR if not states[k].active else class_color(_cls(states[k].prediction))
-                            for k in ks], np.uint8)  # fmt: skip
+        colours = np.array([REJECTED_COLOR if not states[k].active else SUSPECT_COLOR if self.review.fact_blind(k)
+                            else class_color(_cls(states[k].prediction)) for k in ks], np.uint8)  # fmt: skip
         wxyz, p, s = edge_instances(starts, ends, radius)
         if not self.visible_edges:
             s = np.full_like(s, 1e-6)
