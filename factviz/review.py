@@ -429,10 +429,11 @@ class Review:
         by the graph's evidence (fact.triage).
 
         'gt' puts the ground-truth relative pose in (simulated scenes: the paper's comparison). 'repair' runs the
-        candidate search (fact.repair) on each and applies only what is better (``_improves``); it repeats over the edges
-        left while a round improves any (a repaired neighbour gives the motion model a better guess). The entry's
-        note says how many were improved, left unchanged (no other candidate) and refused (FACT judged no
-        candidate better); ``last_fix_note`` keeps it also when nothing was applied (None is returned then).
+        candidate search (fact.repair) on each and applies only what is better (``_improves``); it repeats over the
+        edges left, and those placed along a weak axis by the motion model alone, while a round improves any (a
+        repaired neighbour gives the motion model a better guess). The entry's note says how many were improved,
+        left unchanged (no other candidate) and refused (no candidate better); ``last_fix_note`` keeps it also
+        when nothing was applied (None is returned then).
         """
         from fact.repair import repair_edge
 
