@@ -115,6 +115,7 @@ class Predictor:
         return summarise(probs, edge.target, edge.source, edge.kind)
 
 
+PREDICTIONS_FORMAT = 2  # of predictions.json: 2 has each edge's registration drift (drift_m)
 _JOB: dict = {}
 
 
@@ -275,15 +276,17 @@ def predictions_json(
     head = (
         {"class_bounds_m": list(CLASS_BOUNDS_M)} if task == "pcr" else {"levels": [list(x) for x in SYNTHETIC_LEVELS]}
     )
-    return {"model": model_name, "model_id": model_id, "task": task, **head, "edges": rows}
+    return {"model": model_name, "model_id": model_id, "format": PREDICTIONS_FORMAT, "task": task, **head,
+            "edges": rows}  # fmt: skip
 
 
-def predictions_model_id(path: str | Path) -> str | None:
-    """The model_id a predictions file was made with ("" for files older than the field; None: unreadable)."""
+def predictions_stamp(path: str | Path) -> tuple[str, int] | None:
+    """The model_id and format a predictions file was made with ("" and 1 for files older than the fields; None:
+    unreadable)."""
     try:
         doc = json.loads(Path(path).read_text())
-        return str(doc.get("model_id", "")) if isinstance(doc, dict) else None
-    except (OSError, ValueError):
+        return (str(doc.get("model_id", "")), int(doc.get("format", 1))) if isinstance(doc, dict) else None
+    except (OSError, ValueError, TypeError):
         return None
 
 

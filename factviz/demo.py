@@ -10,15 +10,22 @@ DEMO_RECIPE = Path(__file__).resolve().parent / "demo.yaml"  # package data: the
 def prepare_demo(cache: str | Path | None = None, model: str = "pcr") -> Path:
     """Folder of the demo scene with its predictions.json, simulating and scoring what the cache lacks.
 
-    Predictions made by other weights than the shipped model's are replaced.
+    Predictions made by other weights than the shipped model's, or in an older format, are replaced.
     """
     from fact.io.scene import load_scene
-    from fact.predict import Predictor, predict_scene, predictions_json, predictions_model_id, write_predictions
+    from fact.predict import (
+        PREDICTIONS_FORMAT,
+        Predictor,
+        predict_scene,
+        predictions_json,
+        predictions_stamp,
+        write_predictions,
+    )
     from fact.sim.cache import cached_scene
 
     root = cached_scene(DEMO_RECIPE, cache)
     predictor = Predictor(model)
-    if predictions_model_id(root / "predictions.json") != predictor.model_id:  # missing, or another version's
+    if predictions_stamp(root / "predictions.json") != (predictor.model_id, PREDICTIONS_FORMAT):  # missing or stale
         scene = load_scene(root)
         preds = predict_scene(scene, predictor)
         doc = predictions_json(model, preds, scene, model_id=predictor.model_id)

@@ -21,11 +21,12 @@ from fact.io.scene import Scan, save_scene
 from fact.learn.model import ModelConfig, build_model
 from fact.learn.weights import save_model
 from fact.predict import (
+    PREDICTIONS_FORMAT,
     Predictor,
     predict_inputs,
     predict_scene,
     predictions_json,
-    predictions_model_id,
+    predictions_stamp,
     scene_inputs,
     summarise,
 )
@@ -111,8 +112,9 @@ def test_predict_cli(weights, scene, tmp_path):
     # The file names the exact weights it came from: the sha256 of the file, so that a retrained model's
     # scores are not mistaken for an older version's.
     assert doc["model_id"] == hashlib.sha256(weights.read_bytes()).hexdigest()[:12]
-    assert predictions_model_id(tmp_path / "s" / "predictions.json") == doc["model_id"]
-    assert predictions_model_id(tmp_path / "missing.json") is None
+    assert predictions_stamp(tmp_path / "s" / "predictions.json") == (doc["model_id"], PREDICTIONS_FORMAT)
+    assert predictions_stamp(tmp_path / "missing.json") is None
+    assert all(isinstance(r["drift_m"], float) for r in doc["edges"])  # format 2: the registration drift
 
 
 def test_predict_missing_model(tmp_path, scene, capsys):
