@@ -29,6 +29,7 @@ from viewer_harness import (
     CHROMIUM,
     REPO,
     Server,
+    choose,
     close_notifications,
     fill_numbers,
     launch_chromium,
@@ -292,8 +293,7 @@ def test_demo_scene_screenshots_and_times(browser, demo_scene, tmp_path):
         # the paper's demo: every flagged edge replaced by its ground truth, the map before and after
         page.get_by_role("button", name="Close pair").click()
         page.get_by_text("Export", exact=True).first.click()
-        page.get_by_label("Variant").click()
-        page.get_by_role("option", name="gt", exact=True).click()
+        choose(page, "Variant", "gt")
         page.get_by_role("button", name="Fix every flagged edge").click()
         page.get_by_text("ATE rmse").wait_for(timeout=120_000)
         entry = wait_until(lambda: [e for e in _journal(root) if e["action"] == "fix_flagged"], 30, "the journal")[0]

@@ -109,6 +109,19 @@ def open_page(browser: Any, url: str, downloads: bool = False) -> Any:
     return page
 
 
+def choose(page: Any, label: str, option: Any, tries: int = 5) -> None:
+    """Pick ``option`` (a name or pattern) in the dropdown labelled ``label``. A redraw of the panel (the queue
+    re-rendered by background scoring) can close the list under the click: open it again and retry."""
+    for n in range(tries):
+        page.get_by_label(label, exact=True).click()
+        try:
+            page.get_by_role("option", name=option, exact=isinstance(option, str)).click(timeout=5_000)
+            return
+        except Exception:  # playwright's TimeoutError: the list closed or moved
+            if n == tries - 1:
+                raise
+
+
 def next_frame(page: Any) -> None:
     """Return once the page has rendered two more animation frames (what it has received is drawn)."""
     page.evaluate("() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r())))")
