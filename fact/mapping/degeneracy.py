@@ -6,9 +6,10 @@ that Hessian is the sum of n n^T over the planar points' normals n. Here it is a
 eigenvalues are shares in [0, 1] summing to 1: a simulated corridor or open highway gives 0.002-0.004
 along the direction of travel (the normals' noise), a street with cross streets and poles 0.05 and up.
 
-Along such a direction a wrong estimate leaves the clouds overlapping just as well, so neither the FACT
-features nor re-registration can see or undo it: a slide there needs another source (odometry,
-GNSS, a loop closure through a better-constrained place).
+Along such a direction a wrong estimate leaves the clouds overlapping just as well, so the FACT features
+cannot see it, and a registration that converged there does not undo it: a slide there needs another source
+(a registration that had not converged and moves on, odometry, GNSS, a loop closure through a
+better-constrained place: fact.mapping.evidence).
 """
 
 from __future__ import annotations
