@@ -110,7 +110,9 @@ class ExportPanel:
         if entry is None:
             self.client.add_notification(
                 "Nothing fixed",
-                f"{self.review.last_fix_note}: FACT judged no candidate better.",
+                "No suspect edge left."
+                if self.review.last_fix_note == "nothing flagged"
+                else f"{self.review.last_fix_note}: no candidate was better.",
                 auto_close_seconds=8.0,
             )
             return

@@ -39,7 +39,7 @@ from fact.errors import FactError
 from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
-from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, predictions_stamp, summarise
+from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, summarise
 from fact.triage import Evidence, flags, pair_flags, priority
 from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
 
@@ -139,6 +139,9 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
         return None, "", ""
     preds = [replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
              if "probabilities" in r else None for r, e in zip(rows, scene.edges)]  # fmt: skip
+    if not isinstance(fmt := doc.get("format", 1), int) or fmt < PREDICTIONS_FORMAT:
+        warnings.warn(f"{path} has no registration drift (an older format); re-run `fact predict` for that "
+                      "evidence", stacklevel=2)  # fmt: skip
     return preds, str(doc.get("model", "")), str(doc.get("model_id", ""))
 
 
@@ -188,9 +191,6 @@ class Review:
             warnings.warn(f"{root / 'predictions.json'} was made by another version of the model "
                           f"({made_by or 'unknown'}, loaded {predictor.model_id}); re-run `fact predict` "
                           "to refresh the scores", stacklevel=2)  # fmt: skip
-        elif preds is not None and (predictions_stamp(root / "predictions.json") or ("", 1))[1] < PREDICTIONS_FORMAT:
-            warnings.warn(f"{root / 'predictions.json'} has no registration drift (an older format); re-run "
-                          "`fact predict` for that evidence", stacklevel=2)  # fmt: skip
         return cls(scene, preds, root=root, predictor=predictor, model_name=name)
 
     # ---- reading -------------------------------------------------------------------------------
