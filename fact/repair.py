@@ -9,22 +9,24 @@ it moves the edge and FACT's verdict holds (``holds``). There, and wherever the 
 constrained (FACT cannot tell the registration's optima along the axis apart), the proposal is the candidate
 FACT's verdict holds for nearest to the motion model's guess.
 Where the target scan is weakly constrained (fact.mapping.degeneracy), one candidate takes the translation along
-its weak axis from the motion model, when there is one: a registration may not see a slide along that axis.
-Applied, it leaves that axis to the pose graph. A weak scan is rarely flat: its registration has local optima
+its weak axis from the motion model, when there is one, and refines the other five degrees of freedom with it
+held (fact.mapping.candidates.refine_holding_axis): a registration may not see a slide along that axis.
+Applied, it leaves that axis to the pose graph, unless the scene has measured speeds (Scene.speeds): then the
+motion model's distance along the axis is a measurement, and the edge keeps it. A weak scan is rarely flat: its registration has local optima
 along the axis (a corridor's doors and lights), and the refined starts are kept beside it.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS
 from fact.io.scene import Edge, Scene
-from fact.mapping.candidates import Candidate, keep_along_axis, pose_distance, refine_hypotheses
+from fact.mapping.candidates import Candidate, pose_distance, refine_hypotheses, refine_holding_axis
 from fact.mapping.degeneracy import scan_constraint
 from fact.mapping.registration import crop_range
 from fact.predict import EdgePrediction, Predictor, summarise
@@ -50,7 +52,8 @@ class Repair:
     edge: Edge
     before: EdgePrediction | None  # FACT on the edge's measurement now
     verdicts: list[Verdict] = field(default_factory=list)
-    weak_axis: tuple[float, float, float] | None = None  # the axis whose translation the motion model gave
+    weak_axis: tuple[float, float, float] | None = None  # the axis whose translation the motion model guessed
+    measured_axis: bool = False  # the weak-axis candidate won, its distance from the scene's measured speeds
     seconds: float = 0.0
 
     @property
@@ -101,8 +104,8 @@ def repair_edge(
     """Candidates for ``edge`` from its measurement, the motion model's guess (``motion``), the pose the map
     implies (``implied``, e.g. through loops) and a global registration, each refined and scored by FACT.
 
-    Where the target scan is weakly constrained and there is a motion guess, one more candidate takes the
-    motion-start result's translation along the weak axis from the motion model (WEAK_SOURCE). The best is
+    Where the target scan is weakly constrained and there is a motion guess, one more candidate is the motion
+    guess refined with its translation along the weak axis held (WEAK_SOURCE). The best is
     FACT's (rank_key) or, given ``near`` (where FACT cannot see the error or tell the optima along a weak axis
     apart), the candidate FACT's verdict holds for nearest to ``near``: of the registration's local optima, the
     one the evidence points at. ``before`` is FACT's verdict on the measurement (scored here when not given).
@@ -120,15 +123,17 @@ def repair_edge(
     candidates = refine_hypotheses(source, target, inits, global_search=global_search)
     constraint = scan_constraint(scene, edge.target)
     if constraint.weak and motion is not None:
-        base = next(c for c in candidates if "motion" in (c.source, *c.also_from))
-        T = keep_along_axis(base.T, motion, np.asarray(constraint.axis))
-        candidates.append(replace(base, source=WEAK_SOURCE, T=T, also_from=[]))
+        t = time.perf_counter()
+        T, fitness = refine_holding_axis(source, target, motion, np.asarray(constraint.axis))
+        candidates.append(Candidate(WEAK_SOURCE, motion, T, fitness, float("nan"), time.perf_counter() - t))
     verdicts = [Verdict(c, *_score(predictor, scene, edge, c.T)) for c in candidates]
     verdicts.sort(key=rank_key)
     if near is not None:
         verdicts.sort(key=lambda v: (not holds(v.prediction, before), pose_distance(v.candidate.T, near)))
-    weak = constraint.axis if verdicts and verdicts[0].candidate.source == WEAK_SOURCE else None
-    return Repair(edge, before, verdicts, weak, time.perf_counter() - t0)
+    chose_weak = bool(verdicts) and verdicts[0].candidate.source == WEAK_SOURCE
+    measured = chose_weak and scene.speeds is not None
+    weak = constraint.axis if chose_weak and not measured else None
+    return Repair(edge, before, verdicts, weak, measured, time.perf_counter() - t0)
 
 
 def _score(predictor: Predictor, scene: Scene, edge: Edge, T: np.ndarray) -> tuple[EdgePrediction | None, str]:

@@ -6,15 +6,16 @@ The rule (not in the paper): an edge is suspect when any of five sources flags i
   had not converged; fact.mapping.evidence.registration_drift);
 - map: with loop closures, the solved map places the edge's source MAP_MOVE_M or more from its measurement.
   The solve spreads a cycle's residual over its weakly constrained edges, good ones beside the bad, so the
-  bar is the open class's bound, not I3's;
+  bar is the open class's bound, not I3's; and an odometry edge whose distance measured speeds confirm is
+  not flagged by it (along its weak axis the speeds know, across it FACT does);
 - kinematics: the motion the edge implies is beyond the vehicle's limits against trusted neighbours (those
-  no other source flags), fact.mapping.evidence;
+  no other source flags), or off the scene's measured speeds, fact.mapping.evidence;
 - cycles: it is picked to explain inconsistent cycles, and the loops narrow the culprit down to at most
   MAX_TIED edges (one long cycle that only says "one of these twenty" accuses none of them).
 Suspects come first, the more sources the earlier; among equals, the stronger evidence (P(>= I3), or a
 measure's ratio to its bar, halved: twice the bar counts as certain), then the larger expected error.
-FACT cannot see a slide along a direction the scan does not constrain; loops, timestamps and a registration
-that moves on can.
+FACT cannot see a slide along a direction the scan does not constrain; loops, timestamps, measured speeds and
+a registration that moves on can.
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def pair_flags(ev: Evidence) -> tuple[str, ...]:
         out.append("fact")
     if ev.drift_m is not None and ev.drift_m >= DRIFT_M:
         out.append("registration")
-    if ev.map_m is not None and ev.map_m >= MAP_MOVE_M:
+    confirmed = ev.kinematics is not None and ev.kinematics.speed_agrees
+    if ev.map_m is not None and ev.map_m >= MAP_MOVE_M and not confirmed:
         out.append("map")
     return tuple(out)
 

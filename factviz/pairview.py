@@ -68,7 +68,7 @@ def _describe(p: EdgePrediction | None) -> str:
 def evidence_lines(ev) -> list[str]:
     """The evidence beyond FACT on an edge (a fact.triage.Evidence): its registration's drift, how far the map
     moves it, the motion it implies, the loops through it."""
-    from fact.triage import DRIFT_M, MAP_MOVE_M, MAX_TIED
+    from fact.triage import DRIFT_M, MAP_MOVE_M, MAX_TIED, pair_flags
 
     out, kin, cyc = [], ev.kinematics, ev.cycles
     if ev.drift_m is not None:
@@ -76,12 +76,17 @@ def evidence_lines(ev) -> list[str]:
         out.append(f"⚠ **Registration not converged** · {line}" if ev.drift_m >= DRIFT_M else line)
     if ev.map_m is not None:
         line = f"The map solved with its loops moves it {ev.map_m:.2f} m"
-        out.append(f"⚠ **The loops disagree** · {line}" if ev.map_m >= MAP_MOVE_M else line)
+        if ev.map_m >= MAP_MOVE_M and kin is not None and kin.speed_agrees:
+            line += "; the measured speed confirms its distance"
+        out.append(f"⚠ **The loops disagree** · {line}" if "map" in pair_flags(ev) else line)
     if kin is not None:
         acc = "" if kin.acceleration is None else f", {kin.acceleration:.1f} m/s² off its neighbours"
-        line = (f"Motion ({kin.time_source}, {kin.dt:.2f} s): {kin.speed:.1f} m/s{acc}, yaw {kin.yaw_rate:.2f} rad/s, "
-                f"lateral {kin.lateral_acceleration:.1f} m/s²")  # fmt: skip
-        if kin.implausible:
+        measured = "" if kin.measured_speed is None else f" (measured {kin.measured_speed:.2f})"
+        line = (f"Motion ({kin.time_source}, {kin.dt:.2f} s): {kin.speed:.2f} m/s{measured}{acc}, "
+                f"yaw {kin.yaw_rate:.2f} rad/s, lateral {kin.lateral_acceleration:.1f} m/s²")  # fmt: skip
+        if kin.implausible and kin.worst == "measured_speed":
+            line = f"⚠ **Off the measured speed**: {kin.ratio:.1f}x its tolerance · " + line
+        elif kin.implausible:
             line = (
                 f"⚠ **Implausible motion**: {kin.worst.replace('_', ' ')} {kin.ratio:.1f}x the vehicle's limit · "
                 + line

@@ -357,6 +357,8 @@ class Review:
         r = repair_edge(self.predictor, self.scene, edge, before=before, motion=motion, implied=implied, near=near)
         axis = "" if r.weak_axis is None else ", ".join(f"{a:.2f}" for a in r.weak_axis)
         note = f"translation along the weak axis ({axis}) from the motion model" if axis else ""
+        if r.measured_axis:
+            note = "translation along the weak axis from the measured speeds"
         best = r.best
         if best is None:
             return Proposal(k, "repair", edge.T, None, rev, error="no candidate could be scored",

@@ -28,11 +28,13 @@ def _T(R: np.ndarray, t) -> np.ndarray:
     return T
 
 
-def write_nuscenes_tables(dataroot: Path, version: str = "v1.0-mini", seed: int = 0) -> dict:
+def write_nuscenes_tables(dataroot: Path, version: str = "v1.0-mini", seed: int = 0, can_bus: bool = False) -> dict:
     """Write scene-0001 (2 keyframes + 1 sweep of LIDAR_TOP, one CAM_FRONT record) and scene-0002.
 
     Returns the scene name and, for its LIDAR_TOP records in time order: token, timestamp (us),
     is_key_frame, the expected pose ego @ calib, the points and intensities written, and the filename.
+    With ``can_bus``, also scene-0001's CAN bus pose messages (50 Hz, vel = (3, -4, 0.7) * (1 + dt)) and each
+    lidar record's expected speed 5 * (1 + dt), dt seconds since the first message.
     """
     rng = np.random.default_rng(seed)
     q_cal, R_cal = rot_x(0.3)
@@ -98,4 +100,13 @@ def write_nuscenes_tables(dataroot: Path, version: str = "v1.0-mini", seed: int 
     (dataroot / version).mkdir(parents=True, exist_ok=True)
     for name, records in tables.items():
         (dataroot / version / f"{name}.json").write_text(json.dumps(records, indent=1))
+    if can_bus:
+        t0 = 1_532_402_927_600_000
+        msgs = [{"utime": t0 + 20_000 * k, "pos": [0, 0, 0], "orientation": [1, 0, 0, 0], "accel": [0, 0, 0],
+                 "rotation_rate": [0, 0, 0], "vel": [3 * (1 + 0.02 * k), -4 * (1 + 0.02 * k), 0.7 * (1 + 0.02 * k)]}
+                for k in range(31)]  # fmt: skip
+        (dataroot / "can_bus").mkdir(exist_ok=True)
+        (dataroot / "can_bus" / "scene-0001_pose.json").write_text(json.dumps(msgs))
+        for e in expected:
+            e["speed"] = 5 * (1 + (e["timestamp"] - t0) * 1e-6)
     return {"scene": "scene-0001", "lidar": expected}

@@ -162,6 +162,63 @@ def test_curved_drive_at_constant_yaw_rate_is_plausible_and_guessed():
     assert implausible(ev) == [20] and ev[20].yaw_rate > VehicleLimits().max_yaw_rate
 
 
+def accelerating(n=30, dt=0.1, s=lambda t: 10 * t + 0.5 * t**2, v=lambda t: 10 + t):
+    """A straight drive along x with distance s(t) and speed v(t) = s'(t): poses, times and true speeds."""
+    t = np.arange(n) * dt
+    return np.stack([make_T(t=np.array([s(tk), 0.0, 0.0])) for tk in t]), t, v(t)
+
+
+def test_measured_speeds_catch_a_slide_between_keyframes_that_the_neighbours_cannot():
+    poses, t, v = accelerating(dt=0.5)  # keyframes half a second apart, 1 m/s^2
+    scene = scene_of(poses, t)
+    slide(scene, 12, (0.5, 0, 0))  # 1 m/s off over 0.5 s: 2 m/s^2 against the neighbours, within the limits
+    assert implausible(kinematic_evidence(scene)) == []
+    scene.speeds = v
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [12] and ev[12].worst == "measured_speed"
+    # tolerance 0.05 / 0.5 + 0.1 + 0.03 v, v the trapezoid of the true speeds (exact under constant acceleration)
+    assert ev[12].measured_speed == pytest.approx((v[12] + v[13]) / 2)
+    assert ev[12].ratio == pytest.approx(1.0 / (0.2 + 0.03 * ev[12].measured_speed))
+    assert all(e.speed == pytest.approx(e.measured_speed) for k, e in enumerate(ev) if k != 12)
+
+
+def test_noisy_measured_speeds_raise_no_false_alarm():
+    poses, t, v = accelerating(n=200)
+    scene = scene_of(poses, t)
+    rng = np.random.default_rng(1)
+    scene.speeds = np.maximum(v * 1.02 + 0.05 * rng.standard_normal(len(v)), 0)  # 2 % scale error, 5 cm/s noise
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [] and max(e.ratio for e in ev) < 1.0
+
+
+def test_motion_model_guess_takes_its_distance_from_the_measured_speeds():
+    s, v = (lambda t: 10 * t + 4 * t**3), (lambda t: 10 + 12 * t**2)  # speeding up harder and harder
+    poses, t, speeds = accelerating(s=s, v=v)
+    scene = scene_of(poses, t)
+    run = {20, 21, 22}
+    for k in run:
+        slide(scene, k, (1.0, 0, 0))
+
+    def worst(exclude):
+        return max(abs(motion_model_guess(scene, k, exclude)[0, 3] - poses[k + 1][0, 3] + poses[k][0, 3]) for k in run)
+
+    assert worst(run) == pytest.approx(0.048, abs=1e-4)  # linear in time, the neighbours' rates miss v's curve
+    scene.speeds = speeds
+    assert worst(run) < 5e-3  # the trapezoid of the speeds: third-order in dt
+    for k in run:  # the direction and rotation still come from the neighbours
+        guess = motion_model_guess(scene, k, run)
+        assert np.allclose(guess[:3, :3], np.eye(3)) and np.allclose(guess[1:3, 3], 0)
+
+
+def test_scene_speeds_are_checked():
+    poses, t, v = accelerating(n=5)
+    scene = scene_of(poses, t)
+    for bad, msg in ((v[:4], "4 speeds for 5 scans"), (np.r_[v[:4], -1.0], "scan 4"), (np.r_[np.nan, v[1:]], "scan 0")):
+        scene.speeds = bad
+        with pytest.raises(FactError, match=msg):
+            scene.validate()
+
+
 def test_vehicle_limits_from_config():
     limits = VehicleLimits.from_dict({"max_speed": 20})
     assert limits.max_speed == 20.0 and limits.max_acceleration == VehicleLimits().max_acceleration

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from simdrive import urban_drive
 
-from fact.geometry import epsilon, from_xyz_rpy, pcr_class
+from fact.geometry import epsilon, from_xyz_rpy, pcr_class, rotation_angle
 from fact.io.scene import Edge
 from fact.mapping.candidates import (
     global_registration,
@@ -14,6 +14,7 @@ from fact.mapping.candidates import (
     keep_along_axis,
     pose_distance,
     refine_hypotheses,
+    refine_holding_axis,
 )
 from fact.mapping.degeneracy import Constraint
 from fact.mapping.registration import crop_range
@@ -113,12 +114,16 @@ def test_weak_axis_candidate_takes_the_motion_model_along_the_axis_and_the_evide
     motion = T_true.copy()
     motion[:3, 3] += 0.7 * axis  # the motion model says 0.7 m further along the weak axis
     drive.constraints[0] = Constraint(0.001, tuple(axis))  # target scan 0 as if in a corridor along x
-    edge = Edge(0, 1, T_true, "odometry")
+    edge, speeds = Edge(0, 1, T_true, "odometry"), drive.speeds
     try:
+        drive.speeds = None  # a motion model from the neighbours alone
         by_fact = repair_edge(TruthPredictor(drive), drive, edge, motion=motion, global_search=False)
         by_evidence = repair_edge(_Blind(drive), drive, edge, motion=motion, global_search=False, near=motion)
+        drive.speeds = speeds  # and with the simulated speedometer's
+        measured = repair_edge(_Blind(drive), drive, edge, motion=motion, global_search=False, near=motion)
     finally:
         drive.constraints.pop(0)
+        drive.speeds = speeds
     weak = next(v for v in by_fact.verdicts if v.candidate.source == WEAK_SOURCE)
     assert weak.candidate.T[0, 3] == pytest.approx(motion[0, 3], abs=1e-9)  # along the axis: the motion model's
     assert abs(weak.candidate.T[1, 3] - T_true[1, 3]) < 0.03  # across it: the registration's
@@ -127,6 +132,9 @@ def test_weak_axis_candidate_takes_the_motion_model_along_the_axis_and_the_evide
     assert np.linalg.norm(by_fact.best.candidate.T[:3, 3] - T_true[:3, 3]) < 0.03
     # a FACT that sees nothing: the candidate nearest the motion model's guess, whose weak axis the graph decides
     assert by_evidence.best.candidate.source == WEAK_SOURCE and by_evidence.weak_axis == tuple(axis)
+    assert not by_evidence.measured_axis
+    # with measured speeds the motion model's distance along the axis is a measurement: the edge keeps it
+    assert speeds is not None and measured.best.candidate.source == WEAK_SOURCE and measured.weak_axis is None and measured.measured_axis
 
 
 def test_keep_along_axis_and_information_without_axis():
@@ -154,3 +162,27 @@ def test_the_shipped_model_verifies_a_gross_repair(drive):
     r = repair_edge(Predictor("pcr"), drive, Edge(0, 1, T_true @ GROSS, "odometry"))
     assert r.before.predicted_class == 4 and r.improves
     assert r.best.prediction.predicted_class <= 1 and _eps(drive, r.best.candidate.T) < 0.05
+
+
+def corridor(rng, n=6000, half_width=2.0, length=40.0):
+    """Points on a straight corridor along x: floor, ceiling and two walls, nothing that fixes x."""
+    x = rng.uniform(-length / 2, length / 2, n)
+    u = rng.uniform(-1, 1, n)
+    side = rng.integers(0, 4, n)
+    y = np.where(side < 2, np.where(side == 0, -half_width, half_width), u * half_width)
+    z = np.where(side < 2, 1.5 + 1.5 * u, np.where(side == 2, 0.0, 3.0))
+    return np.stack([x, y, z], 1)
+
+
+def test_refine_holding_axis_fixes_the_five_constrained_degrees_and_keeps_the_sixth():
+    rng = np.random.default_rng(3)
+    target = corridor(rng)
+    T_true = from_xyz_rpy(1.2, 0.0, 0.0, 0.0, 0.0, 0.0)  # the source scan 1.2 m further along
+    source = (target - T_true[:3, 3]) + rng.normal(0, 0.005, target.shape)
+    start = from_xyz_rpy(1.2, 0.3, -0.1, 0.01, -0.01, 0.04)  # right along x, off across it and in rotation
+    T, fitness = refine_holding_axis(source, target, start, np.array([1.0, 0.0, 0.0]))
+    assert pose_distance(T, T_true) < 0.02 and fitness > 0.85  # the 1.2 m past the end and the corners miss
+    held = from_xyz_rpy(0.7, 0.3, -0.1, 0.01, -0.01, 0.04)  # 0.5 m short along x: held there, the rest fixed
+    T, _ = refine_holding_axis(source, target, held, np.array([1.0, 0.0, 0.0]))
+    assert T[0, 3] == pytest.approx(0.7, abs=1e-3)
+    assert np.linalg.norm(T[1:3, 3]) < 0.01 and rotation_angle(T) < 1e-3

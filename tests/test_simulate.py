@@ -9,14 +9,15 @@ import pytest
 from fact.cli import app
 from fact.cliutil import run_app
 from fact.errors import FactError
-from fact.geometry import N_CLASSES, pcr_class, relative
+from fact.geometry import N_CLASSES, from_xyz_rpy, pcr_class, relative
 from fact.io.scene import Scan, Scene, load_scene, odometry_edges, save_scene
 from fact.mapping.evidence import VehicleLimits
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
 from fact.sensors import HDL32E
 from fact.sim.recipe import load_recipe
-from fact.sim.simulate import simulate_scans
+from fact.sim.recipe import Recipe, SpeedometerSpec
+from fact.sim.simulate import sensor_speeds, simulate_scans
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"
 
@@ -50,6 +51,32 @@ def test_the_vehicle_limits_round_trip_through_the_scene_folder(tiny_scans, tmp_
     loaded = load_scene(save_scene(tiny_scans, tmp_path / "s"))
     assert loaded.meta == tiny_scans.meta
     assert VehicleLimits.from_dict(loaded.meta["vehicle"]) == VehicleLimits(max_yaw_rate=1.2)
+
+
+def test_the_speedometer_measures_the_drive_and_round_trips(tiny_scans, tmp_path):
+    v_true = sensor_speeds(tiny_scans.gt_poses, tiny_scans.timestamps)
+    v = tiny_scans.speeds
+    assert v is not None and v.shape == (8,) and np.all(v >= 0)
+    assert np.abs(v - v_true).max() < 0.05 * v_true.max() + 0.25  # 1 % scale sd, 5 cm/s noise: far inside
+    assert 6.0 < np.median(v) < 9.0  # the recipe drives at 8 m/s (slower in curves)
+    assert np.array_equal(load_scene(save_scene(tiny_scans, tmp_path / "s")).speeds, v)
+    data = load_recipe(RECIPES / "tiny.yaml").model_dump(mode="json") | {"speedometer": None}  # YAML's null
+    assert Recipe.model_validate(data).speedometer is None
+
+
+def test_sensor_speeds_known_answers():
+    t = np.arange(12) * 0.4
+    line = np.stack([np.eye(4)] * 12)
+    line[:, 0, 3] = 5 * t + 0.75 * t**2  # constant acceleration: differences are exact
+    assert np.allclose(sensor_speeds(line, t), 5 + 1.5 * t)
+    w, r = 0.5, 20.0  # a circle at 10 m/s, heading along it: the arcs, not the chords (9.93 m/s)
+    circle = np.stack([from_xyz_rpy(r * np.sin(w * tk), r * (1 - np.cos(w * tk)), 0, 0, 0, w * tk) for tk in t])
+    assert np.allclose(sensor_speeds(circle, t), 10.0)
+    assert np.allclose(sensor_speeds(line[:2], t[:2]), np.linalg.norm(line[1, :3, 3]) / 0.4)
+    exact = SpeedometerSpec(scale_sd=0.0, noise_mps=0.0)
+    assert np.array_equal(exact.measure(np.array([3.0, 4.0]), np.random.default_rng(0)), [3.0, 4.0])
+    scaled = SpeedometerSpec(scale_sd=0.02, noise_mps=0.0).measure(np.array([3.0, 4.0]), np.random.default_rng(0))
+    assert scaled[1] / scaled[0] == pytest.approx(4 / 3) and scaled[0] != 3.0  # one scale error per drive
 
 
 def test_registration_never_reads_the_ground_truth(tiny_scans):

@@ -55,3 +55,15 @@ def test_order_more_sources_first_then_strength_then_error():
     # the map moving an edge 1 m (twice its bar) is as sure as a certain FACT flag, more than a small drift
     assert priority(_ev(_pred(0), map_m=2 * MAP_MOVE_M)) > priority(_ev(_pred(0, drift=1.1 * DRIFT_M)))
     assert priority(_ev(_pred(0), map_m=0.4)) == priority(_ev(_pred(0)))  # below its bar it does not count
+
+
+def test_measured_speeds_that_confirm_an_edge_overrule_the_map():
+    def kin(measured_ratio):
+        worst = "measured_speed" if measured_ratio is not None else "acceleration"
+        r = 0.5 if measured_ratio is None else measured_ratio
+        return KinematicEvidence(0.1, "timestamps", 10.0, 1.0, 0.1, 1.0, r, worst, r > 1, 10.0, measured_ratio)
+
+    assert flags(_ev(kin=kin(None), map_m=0.8)) == ("map",)  # no speeds: the loops' word stands
+    assert flags(_ev(kin=kin(0.6), map_m=0.8)) == ()  # the speeds confirm the distance the map would change
+    assert flags(_ev(kin=kin(1.5), map_m=0.8)) == ("map", "kinematics")
+    assert flags(_ev(map_m=0.8)) == ("map",)  # a loop edge has no kinematics

@@ -75,6 +75,7 @@ def scene_from_scans(
     poses: np.ndarray | None = None,
     gt_poses: np.ndarray | None = None,
     timestamps: np.ndarray | None = None,
+    speeds: np.ndarray | None = None,
     odometry: Odometry | None = None,
     edges: list[Edge] | None = None,
     name: str = "scene",
@@ -89,7 +90,7 @@ def scene_from_scans(
         edges = odo_edges if edges is None else edges
     elif edges is None:
         edges = odometry_edges(poses)
-    scene = Scene(scans, poses, edges, sensor, gt_poses, name, timestamps, meta or {})
+    scene = Scene(scans, poses, edges, sensor, gt_poses, name, timestamps, meta or {}, speeds)
     scene.validate()
     return scene
 

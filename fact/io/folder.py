@@ -10,6 +10,7 @@ from fact.io.assemble import check_count, graph_edges, natural_key, scene_from_f
 from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses
 from fact.io.scene import Scene
+from fact.io.speeds import read_speeds
 from fact.io.tum import read_tum
 from fact.sensors import get_sensor
 
@@ -22,9 +23,11 @@ def import_folder(
     pose_format: Literal["kitti", "tum"] = "kitti",
     sensor: str = "hdl32",
     graph_path: str | Path | None = None,
+    speeds_path: str | Path | None = None,
 ) -> Scene:
     """Scene from a folder of .ply/.pcd/.bin scans (natural name order) and a KITTI or TUM poses file;
-    the pose graph's edges from a g2o file when given (see graph_edges), else consecutive odometry edges."""
+    the pose graph's edges from a g2o file when given (see graph_edges), else consecutive odometry edges;
+    speeds over ground from a speeds file or KITTI oxts folder when given (fact.io.speeds)."""
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise FactError("scan folder not found", scans_dir)
@@ -46,8 +49,18 @@ def import_folder(
     edges = None
     if graph_path is not None:
         edges, meta["graph"] = graph_edges(graph_path, len(files)), str(graph_path)
+    speeds = None
+    if speeds_path is not None:
+        speeds, meta["speeds"] = read_speeds(speeds_path, len(files), timestamps), str(speeds_path)
     return scene_from_files(
-        files, get_sensor(sensor), poses=poses, timestamps=timestamps, edges=edges, name=scans_dir.name, meta=meta
+        files,
+        get_sensor(sensor),
+        poses=poses,
+        timestamps=timestamps,
+        speeds=speeds,
+        edges=edges,
+        name=scans_dir.name,
+        meta=meta,
     )
 
 
@@ -60,9 +73,11 @@ OPTIONS = (
     Option("pose_format", str, "kitti", "kitti or tum"),
     Option("sensor", str, "hdl32", "sensor preset: hdl32, hdl64 or os128"),
     Option("graph", Path | None, None, "pose graph (g2o, lidar frame) whose edges to score; default consecutive"),
+    Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows) or KITTI oxts folder"),
 )
 
 
-def read_scene(source: Path, *, poses: Path, graph: Path | None = None, odometry=None, **options) -> Scene:
+def read_scene(source: Path, *, poses: Path, graph: Path | None = None, speeds: Path | None = None, odometry=None,
+               **options) -> Scene:  # fmt: skip
     """import_folder with the command's option names (the poses are given: no odometry)."""
-    return import_folder(source, poses, graph_path=graph, **options)
+    return import_folder(source, poses, graph_path=graph, speeds_path=speeds, **options)

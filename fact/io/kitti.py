@@ -22,6 +22,7 @@ from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
 from fact.io.pointbin import write_bin
 from fact.io.scene import Odometry, Scene, atomic_dir
+from fact.io.speeds import read_speeds
 from fact.sensors import get_sensor
 
 TR_LABELS = ("Tr:", "Tr_velo_to_cam:")
@@ -98,12 +99,15 @@ def import_kitti(
     step: int = 1,
     odometry: Odometry | None = None,
     graph_path: str | Path | None = None,
+    speeds_path: str | Path | None = None,
 ) -> Scene:
     """Scene from a KITTI odometry sequence; scans first..last (inclusive) by step.
 
     Ground truth comes from ROOT/poses/XX.txt when present; estimated poses from ``poses_path``
     (KITTI cam0 convention), else from ``odometry(scans, sensor)``. ``graph_path``: a g2o pose graph
     in the lidar frame over all the sequence's scans or the selected ones (folder.graph_edges).
+    ``speeds_path``: speeds over ground (fact.io.speeds), e.g. the raw drive's oxts folder, per scan of the
+    sequence or of the selection, or time-speed rows on the clock of times.txt.
     """
     root = Path(root)
     if not (root / "sequences").is_dir():
@@ -129,12 +133,16 @@ def import_kitti(
     edges = None
     if graph_path is not None:
         edges, meta["graph"] = graph_edges(graph_path, len(files), sel), str(graph_path)
+    speeds = None
+    if speeds_path is not None:
+        speeds, meta["speeds"] = read_speeds(speeds_path, len(files), timestamps, sel), str(speeds_path)
     return scene_from_files(
         [files[i] for i in sel],
         get_sensor(sensor),
         poses=poses,
         gt_poses=gt,
         timestamps=timestamps,
+        speeds=speeds,
         odometry=odometry,
         edges=edges,
         name=f"kitti-{seq}",
@@ -178,11 +186,12 @@ OPTIONS = (
     Option("step", int, 1, "keep every step-th scan"),
     Option("odometry", str, "icp_p2l", "odometry when --poses is not given: icp_p2l, gicp or kiss"),
     Option("graph", Path | None, None, "pose graph (g2o, lidar frame) whose edges to score; default consecutive"),
+    Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows) or KITTI oxts folder"),
 )
 
 
 def read_scene(source: Path, *, sequence: str = "00", poses: Path | None = None, odometry: Odometry | None = None,
-               graph: Path | None = None, **options) -> Scene:  # fmt: skip
+               graph: Path | None = None, speeds: Path | None = None, **options) -> Scene:  # fmt: skip
     """import_kitti with the command's option names; the odometry runs only without --poses."""
     return import_kitti(source, sequence, poses_path=poses, odometry=None if poses else odometry, graph_path=graph,
-                        **options)  # fmt: skip
+                        speeds_path=speeds, **options)  # fmt: skip

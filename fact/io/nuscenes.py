@@ -2,6 +2,7 @@
 
     DATAROOT/VERSION/{scene,sample,sample_data,ego_pose,calibrated_sensor,sensor}.json
     DATAROOT/<sample_data.filename>   .pcd.bin: float32 x, y, z, intensity, ring (20 bytes per point)
+    DATAROOT/can_bus/<scene>_pose.json  CAN bus expansion (optional): messages with utime (us), vel (m/s, ego frame)
 
 Quaternions in the tables are (w, x, y, z). Lidar pose = ego_pose @ calibrated_sensor; timestamps are
 microseconds in the tables and seconds in the Scene.
@@ -19,6 +20,7 @@ from fact.geometry import from_quat
 from fact.io.assemble import frame_indices, scene_from_files
 from fact.io.importers import Option
 from fact.io.scene import Odometry, Scene
+from fact.io.speeds import interpolate_speeds
 from fact.sensors import HDL32E
 
 TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "sensor")
@@ -32,18 +34,41 @@ def pose_from_record(rec: dict) -> np.ndarray:
     return from_quat(np.asarray(rec["translation"], dtype=np.float64), q / np.linalg.norm(q))
 
 
-def load_table(dataroot: Path, version: str, name: str) -> list[dict]:
-    """One nuScenes table as a list of records."""
-    path = dataroot / version / f"{name}.json"
-    if not path.is_file():
-        raise FactError(f"nuScenes table {name}.json not found", path)
+def _json_list(path: Path, not_a_list: str) -> list:
     try:
         records = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise FactError(f"bad JSON: {exc.msg}", path, exc.lineno) from None
     if not isinstance(records, list):
-        raise FactError("a nuScenes table must be a JSON list of records", path)
+        raise FactError(not_a_list, path)
     return records
+
+
+def load_table(dataroot: Path, version: str, name: str) -> list[dict]:
+    """One nuScenes table as a list of records."""
+    path = dataroot / version / f"{name}.json"
+    if not path.is_file():
+        raise FactError(f"nuScenes table {name}.json not found", path)
+    return _json_list(path, "a nuScenes table must be a JSON list of records")
+
+
+def can_bus_speeds(dataroot: Path, scene_name: str, utimes: np.ndarray) -> np.ndarray | None:
+    """Speeds over ground hypot(vx, vy) of the CAN bus pose messages at the integer timestamps ``utimes`` (us);
+    None without the CAN bus expansion's file for the scene. Times count from the first scan (float precision)."""
+    path = dataroot / "can_bus" / f"{scene_name}_pose.json"
+    if not path.is_file():
+        return None
+    msgs = _json_list(path, "a CAN bus message file must be a JSON list of messages")
+    if not msgs:
+        raise FactError("no CAN bus pose messages", path)
+    try:
+        t = (np.array([m["utime"] for m in msgs], dtype=np.int64) - utimes[0]) * 1e-6
+        vel = np.array([m["vel"] for m in msgs], dtype=np.float64)
+    except (KeyError, TypeError, ValueError):
+        raise FactError("CAN bus pose messages need utime (us) and vel [vx, vy, vz] (m/s)", path) from None
+    if vel.ndim != 2 or vel.shape[1] != 3:
+        raise FactError("CAN bus pose messages need vel of 3 values [vx, vy, vz] (m/s)", path)
+    return interpolate_speeds(t, np.hypot(vel[:, 0], vel[:, 1]), (utimes - utimes[0]) * 1e-6, path)
 
 
 def lidar_records(tables: dict[str, list[dict]], scene_name: str, sweeps: bool = True) -> list[dict]:
@@ -81,6 +106,7 @@ def import_nuscenes(
 
     Scans first..last (inclusive) by step, in time order. Estimated poses come from
     ``odometry(scans, sensor)``, or are copies of the ground truth when ``use_gt_as_estimate`` is set.
+    Speeds over ground come from the CAN bus expansion when DATAROOT/can_bus holds the scene (can_bus_speeds).
     """
     dataroot = Path(dataroot)
     if odometry is None and not use_gt_as_estimate:
@@ -105,12 +131,16 @@ def import_nuscenes(
         ) from None
     meta = {"source": "nuscenes", "dataroot": str(dataroot), "version": version, "scene": scene_name, "sweeps": sweeps}
     meta["sample_data_tokens"] = [r["token"] for r in recs]
+    utimes = np.array([r["timestamp"] for r in recs], dtype=np.int64)
+    if (speeds := can_bus_speeds(dataroot, scene_name, utimes)) is not None:
+        meta["speeds"] = "can_bus pose"
     return scene_from_files(
         [dataroot / r["filename"] for r in recs],
         HDL32E,
         poses=gt.copy() if odometry is None else None,
         gt_poses=gt,
-        timestamps=np.array([r["timestamp"] for r in recs], dtype=np.float64) * 1e-6,
+        timestamps=utimes * 1e-6,
+        speeds=speeds,
         odometry=odometry,
         name=f"nuscenes-{scene_name}",
         meta=meta,

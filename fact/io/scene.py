@@ -3,7 +3,7 @@
 Native scene folder (round-trips exactly)::
 
     SCENE/
-      scene.yaml      name, format version, sensor model, scan count, flags, loop edges, timestamps
+      scene.yaml      name, format version, sensor model, scan count, flags, loop edges, timestamps, speeds
       scans/000000.bin ...  float32 x, y, z, intensity per point, in the scan's own sensor frame
       poses.txt       estimated poses T_world_sensor, KITTI 3x4 text
       poses_gt.txt    ground-truth poses, same form (optional)
@@ -75,6 +75,9 @@ class Scene:
     name: str = "scene"
     timestamps: np.ndarray | None = None
     meta: dict = field(default_factory=dict)
+    # (N,) the sensor's speed over ground at each scan (m/s) from a source beside the lidar: wheel odometry,
+    # the CAN bus, a GNSS/INS velocity. It makes a slide along a corridor observable (fact.mapping.evidence).
+    speeds: np.ndarray | None = None
     constraints: dict = field(default_factory=dict, init=False, repr=False, compare=False)  # fact.mapping.degeneracy
 
     def __len__(self) -> int:
@@ -89,6 +92,8 @@ class Scene:
             raise FactError(f"{len(self.gt_poses)} ground-truth poses for {n} scans")
         if self.timestamps is not None and len(self.timestamps) != n:
             raise FactError(f"{len(self.timestamps)} timestamps for {n} scans")
+        if self.speeds is not None:
+            check_speeds(self.speeds, n)
         for e in self.edges:
             if not (0 <= e.target < n and 0 <= e.source < n) or e.target == e.source:
                 raise FactError(f"edge ({e.target}, {e.source}) does not join two scans of {n}")
@@ -102,6 +107,15 @@ class Scene:
     def true_epsilon(self, edge: Edge, T_est: np.ndarray | None = None) -> float:
         """Point transformation error of an edge's estimate (default its T) over the source scan's points."""
         return epsilon(self.scans[edge.source].points, self.gt_relative(edge), edge.T if T_est is None else T_est)
+
+
+def check_speeds(speeds: np.ndarray, n: int) -> None:
+    """Raise FactError unless ``speeds`` are n finite, non-negative m/s values."""
+    v = np.asarray(speeds)
+    if v.shape != (n,):
+        raise FactError(f"{len(v.reshape(-1))} speeds for {n} scans")
+    if (bad := np.flatnonzero(~np.isfinite(v) | (v < 0))).size:
+        raise FactError(f"speeds must be finite and >= 0 m/s (scan {int(bad[0])}: {v[bad[0]]})")
 
 
 def odometry_edges(poses: np.ndarray) -> list[Edge]:
@@ -180,6 +194,7 @@ def _write_contents(scene: Scene, root: Path) -> None:
         "sensor": scene.sensor.to_dict(),
         "loop_edges": [[e.target, e.source] for e in scene.edges if e.kind == "loop"],
         "timestamps": None if scene.timestamps is None else [float(t) for t in scene.timestamps],
+        "speeds": None if scene.speeds is None else [float(v) for v in scene.speeds],
         "meta": scene.meta,
     }
     (root / "scene.yaml").write_text(yaml.safe_dump(meta, sort_keys=False))
@@ -221,7 +236,7 @@ def load_scene(root: str | Path) -> Scene:
     graph = read_g2o(root / "graph.g2o")
     loops = {tuple(p) for p in meta.get("loop_edges") or []}
     edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
-    ts = meta.get("timestamps")
+    ts, speeds = meta.get("timestamps"), meta.get("speeds")
     scene = Scene(
         scans=folder_scans(files, bool(meta.get("intensity"))),
         poses=poses,
@@ -231,6 +246,7 @@ def load_scene(root: str | Path) -> Scene:
         name=meta.get("name", root.name),
         timestamps=None if ts is None else np.asarray(ts, dtype=np.float64),
         meta=meta.get("meta") or {},
+        speeds=None if speeds is None else np.asarray(speeds, dtype=np.float64),
     )
     scene.validate()
     return scene

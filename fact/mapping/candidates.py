@@ -11,12 +11,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fact.geometry import invert, rotation_angle
-from fact.mapping.registration import reregister
+from fact.geometry import invert, rotation_angle, se3_exp
+from fact.mapping.registration import _planar_normals, _voxel_centroids, reregister
 
 GLOBAL_VOXEL_M = 1.0  # FPFH on 1 m voxels: ~0.2 s for an HDL-32E pair, and the result refines to ~1 cm
 GLOBAL_FEATURE_RADIUS_M = 5.0
 SAME_POSE_M = 0.05  # refined results closer than this (translation + 10 m x rotation angle) are one candidate
+# Point-to-plane stages of the refinement with one translation held: (voxel, max correspondence) in metres
+HELD_STAGES = ((0.5, 1.0), (0.2, 0.3))
+HELD_ITERATIONS = 15
 
 
 @dataclass
@@ -105,6 +108,41 @@ def keep_along_axis(T: np.ndarray, T_reference: np.ndarray, axis: np.ndarray) ->
     out = np.array(T, np.float64)
     out[:3, 3] += a * float(a @ (T_reference[:3, 3] - T[:3, 3]))
     return out
+
+
+def refine_holding_axis(
+    source: np.ndarray, target: np.ndarray, T0: np.ndarray, axis: np.ndarray, *, iterations: int = HELD_ITERATIONS
+) -> tuple[np.ndarray, float]:
+    """T_target_source refined by point-to-plane Gauss-Newton in five degrees of freedom, its translation along
+    ``axis`` (unit, target frame) held at T0's: where the target scan does not constrain that direction (a
+    corridor), a registration slides along it; the rotation and the other two translations it does constrain.
+    Returns T and its fitness (the share of source centroids within the last stage's correspondence distance of
+    a planar target centroid)."""
+    a = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    B = np.linalg.svd(np.eye(3) - np.outer(a, a))[0][:, :2]  # the two translations across the axis
+    T, fitness = np.array(T0, np.float64), 0.0
+    for voxel, max_corr in HELD_STAGES:
+        src = _voxel_centroids(np.asarray(source, np.float64), voxel)
+        tgt = _voxel_centroids(np.asarray(target, np.float64), voxel)
+        tree, normals, planar = _planar_normals(tgt)
+        for _ in range(iterations):
+            p = src @ T[:3, :3].T + T[:3, 3]
+            d, idx = tree.query(p, distance_upper_bound=max_corr)
+            hit = np.isfinite(d)
+            hit[hit] = planar[idx[hit]]
+            fitness = float(hit.mean()) if len(hit) else 0.0
+            if hit.sum() < 6:
+                break
+            n, q = normals[idx[hit]], tgt[idx[hit]]
+            r = np.einsum("ij,ij->i", n, p[hit] - q)
+            J = np.hstack([np.cross(p[hit], n), n @ B])  # d r / d (rotation, across-axis translation), left
+            H = J.T @ J
+            step = np.linalg.solve(H + 1e-6 * np.trace(H) * np.eye(5), -J.T @ r)
+            T = se3_exp(np.concatenate([step[:3], B @ step[3:]])) @ T
+            T = keep_along_axis(T, T0, a)  # the rotation moved it along the axis: back
+            if np.linalg.norm(step) < 1e-5:
+                break
+    return T, fitness
 
 
 def information_without_axis(information: np.ndarray, T: np.ndarray, axis: np.ndarray, keep: float = 0.0) -> np.ndarray:

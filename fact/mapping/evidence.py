@@ -15,6 +15,14 @@ An edge is implausible when its speed, acceleration, rotation rate or lateral ac
 rate) exceeds VehicleLimits; the speed and acceleration limits are widened by what a good registration's
 error does (odometry_noise_m / dt, / dt^2).
 
+Measured speed: where the scene has the speeds of a source beside the lidar (Scene.speeds: wheel odometry,
+the CAN bus, GNSS/INS), the path an edge must span is their trapezoid 0.5 (v_a + v_b) dt long (exact under
+constant acceleration). An edge whose path (the arc of its constant twist) differs from it by more than the
+registration's noise plus the speed source's (SPEED_NOISE_MPS, SPEED_SCALE_TOL) is implausible
+("measured_speed") and nobody's reference: a slide along a corridor changes the distance driven, which no
+other check sees edge by edge. The motion model takes the path's length from the speeds too, its direction
+and rotation from the neighbours.
+
 Cycles: a loop (i, j, T_i_j) and the odometry path from i to j form a cycle with residual E = T_i_j^-1 T_chain
 (the identity when the edges agree), consistent while |t(E)| and angle(E) stay within a base tolerance plus
 a drift share of the path length. Localisation: an edge on a consistent cycle is cleared; the suspects are
@@ -52,11 +60,13 @@ from fact.geometry import invert, relative, rotation_angle, se3_exp, se3_log
 from fact.io.scene import Edge, Scene
 
 TimeSource = Literal["timestamps", "rate"]
-Limit = Literal["speed", "acceleration", "yaw_rate", "lateral_acceleration"]
+Limit = Literal["speed", "acceleration", "yaw_rate", "lateral_acceleration", "measured_speed"]
 REFERENCE_EDGES = 3  # trusted odometry neighbours per side in the kinematic reference (median of up to 6)
 CYCLE_TOL_M = 0.10  # a consistent short cycle's residual: the I1/I2 class bound, below it an edge is good
 CYCLE_DRIFT = 0.005  # plus 0.5 % of the path length, a good lidar odometry's drift (KITTI leaders 0.5-1 %)
 CYCLE_TOL_RAD = 0.01
+SPEED_NOISE_MPS = 0.1  # a speed source's noise: wheel encoders, CAN speed, GNSS/INS velocity
+SPEED_SCALE_TOL = 0.03  # and its scale error: an uncalibrated tyre radius is off by 1-3 %
 CYCLE_DRIFT_RAD_PER_M = 1e-4  # ~3x the rotation drift of KITTI's leading lidar odometry (0.002 deg/m)
 
 
@@ -98,6 +108,13 @@ class KinematicEvidence:
     ratio: float  # the largest quantity over its (widened) limit: <= 1 is plausible
     worst: Limit  # the limit that gave the ratio
     implausible: bool
+    measured_speed: float | None = None  # m/s: the scene's speeds at the two scans, averaged; None without
+    measured_ratio: float | None = None  # how far its path's speed is off that, over the tolerance
+
+    @property
+    def speed_agrees(self) -> bool:
+        """Whether measured speeds confirm the edge's distance (False without speeds)."""
+        return self.measured_ratio is not None and self.measured_ratio <= 1.0
 
 
 @dataclass(frozen=True)
@@ -150,6 +167,7 @@ class _Step:
     mid: float
     dt: float
     M: np.ndarray
+    measured_speed: float | None = None  # the scene's speeds at the two scans, averaged
 
     @cached_property
     def rate(self) -> np.ndarray:
@@ -164,11 +182,12 @@ def _timeline(scene: Scene, edges: Sequence[Edge]) -> tuple[list[_Step], TimeSou
     """The odometry edges with a finite, positive dt, by midpoint time."""
     if (found := scan_times(scene)) is None:
         return None
-    t, steps = found[0], []
+    t, v, steps = found[0], scene.speeds, []
     for k, e in enumerate(edges):
         a, b = sorted((e.target, e.source))
         if e.kind == "odometry" and np.isfinite(dt := t[b] - t[a]) and dt > 0:
-            steps.append(_Step(k, a, 0.5 * (t[a] + t[b]), float(dt), e.T if e.target == a else invert(e.T)))
+            speed = None if v is None else 0.5 * float(v[a] + v[b])
+            steps.append(_Step(k, a, 0.5 * (t[a] + t[b]), float(dt), e.T if e.target == a else invert(e.T), speed))
     return sorted(steps, key=lambda s: s.mid), found[1]
 
 
@@ -184,8 +203,9 @@ def motion_model_guess(
     """Edge k's T_i_j as constant velocity predicts it from the nearest trusted odometry edges.
 
     Skips edge k and those in ``exclude``; interpolates the twist rates of the nearest trusted edge before
-    and after linearly in time (one side alone: extrapolates), times edge k's dt. None for a loop, an edge
-    without a time, or when no trusted neighbour is left. ``edges`` default to the scene's.
+    and after linearly in time (one side alone: extrapolates), times edge k's dt; with the scene's speeds the
+    translation is scaled to the distance they imply. None for a loop, an edge without a time, or when no
+    trusted neighbour is left. ``edges`` default to the scene's.
     """
     edges = scene.edges if edges is None else edges
     if not 0 <= k < len(edges):
@@ -196,6 +216,8 @@ def motion_model_guess(
         return None
     a, b, s = near[0], near[-1], steps[i]
     rate = a.rate if a.mid == b.mid else a.rate + (b.rate - a.rate) * (s.mid - a.mid) / (b.mid - a.mid)
+    if s.measured_speed is not None and (v := float(np.linalg.norm(rate[3:]))) > 0:
+        rate = np.concatenate([rate[:3], rate[3:] * s.measured_speed / v])  # the path's length from the speeds
     return s.oriented(se3_exp(rate * s.dt), edges[k])
 
 
@@ -213,8 +235,10 @@ def kinematic_evidence(
     lim, edges = limits or VehicleLimits(), scene.edges if edges is None else edges
     out: list[KinematicEvidence | None] = [None] * len(edges)
     steps, source = _timeline(scene, edges) or ([], "rate")
+    off = {s.k: r for s in steps if (r := _off_measured_speed(s, lim)) is not None}
+    skip = {*exclude, *(k for k, r in off.items() if r > 1.0)}  # off the measured speed: no one's reference
     for i, s in enumerate(steps):
-        ref = [m.rate for m in _sides(steps, i, {s.k, *exclude}, REFERENCE_EDGES)]
+        ref = [m.rate for m in _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES)]
         acc = float(np.linalg.norm(s.rate[3:] - np.median(ref, axis=0)[3:])) / s.dt if ref else None
         speed, yaw = float(np.linalg.norm(s.M[:3, 3])) / s.dt, float(np.linalg.norm(s.rate[:3]))
         ratios: dict[Limit, float] = {
@@ -223,9 +247,21 @@ def kinematic_evidence(
             "yaw_rate": yaw / lim.max_yaw_rate,
             "lateral_acceleration": speed * yaw / lim.max_lateral_acceleration,
         }
+        if s.k in off:
+            ratios["measured_speed"] = off[s.k]
         w = max(ratios, key=ratios.__getitem__)
-        out[s.k] = KinematicEvidence(s.dt, source, speed, acc, yaw, speed * yaw, ratios[w], w, ratios[w] > 1.0)
+        out[s.k] = KinematicEvidence(s.dt, source, speed, acc, yaw, speed * yaw, ratios[w], w, ratios[w] > 1.0,
+                                     s.measured_speed, off.get(s.k))  # fmt: skip
     return out
+
+
+def _off_measured_speed(s: _Step, lim: VehicleLimits) -> float | None:
+    """How far the step's speed along its path (the arc of its constant twist) is off the measured speed, over
+    the tolerance: the registration's noise and the speed source's; None without speeds."""
+    if (v := s.measured_speed) is None:
+        return None
+    tol = lim.odometry_noise_m / s.dt + SPEED_NOISE_MPS + SPEED_SCALE_TOL * v
+    return abs(float(np.linalg.norm(s.rate[3:])) - v) / tol
 
 
 def _odometry_paths(n: int, edges: Sequence[Edge]) -> Callable[[int, int], list[tuple[int, int, int]] | None]:

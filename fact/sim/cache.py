@@ -11,8 +11,9 @@ from fact.io.scene import save_scene
 DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact"))
 # Enters every cached scene's key: bump it when the simulator's output changes (2: HDL-64E's two laser blocks;
 # 3: car-like drives within the recipe's turning radius, yaw rate, lateral and longitudinal limits, the body on
-# a suspension; loops from the estimate and place recognition, never ground truth; scene.meta["vehicle"]).
-SIMULATOR_VERSION = 3
+# a suspension; loops from the estimate and place recognition, never ground truth; scene.meta["vehicle"];
+# 4: the speedometer's Scene.speeds).
+SIMULATOR_VERSION = 4
 
 
 def recipe_digest(recipe_path: Path) -> str:

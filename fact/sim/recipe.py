@@ -9,6 +9,7 @@ Example (see scenes/*.yaml)::
     drive: {speed_mps: 8, n_scans: 8, scan_every: 4}
     registration: {method: gicp, loop_radius_m: 8, loop_min_gap: 30}
     vehicle: {max_yaw_rate: 1.5}     # optional: the car's limits, for the kinematic check (scene.meta)
+    speedometer: {scale_sd: 0.01}    # optional: the simulated speed source (null: the scene has no speeds)
 
 The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``.
 """
@@ -125,6 +126,18 @@ class VehicleSpec(_Strict):
         return VehicleLimits.from_dict(self.model_dump())
 
 
+class SpeedometerSpec(_Strict):
+    """The vehicle's speed source beside the lidar (wheel odometry): the true speed of the sensor at each scan,
+    scaled by one error drawn per drive (an uncalibrated tyre radius) plus white noise (Scene.speeds)."""
+
+    scale_sd: float = Field(0.01, ge=0, le=0.1)  # standard deviation of the scale error
+    noise_mps: float = Field(0.05, ge=0, le=1)  # of the noise
+
+    def measure(self, true_speeds: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        scale = 1.0 + self.scale_sd * rng.standard_normal()
+        return np.maximum(true_speeds * scale + self.noise_mps * rng.standard_normal(len(true_speeds)), 0.0)
+
+
 class Recipe(_Strict):
     """A scene recipe: world, sensor, drive and registration, with one seed for the lidar and drive."""
 
@@ -136,6 +149,7 @@ class Recipe(_Strict):
     registration: RegistrationSpec = Field(default_factory=RegistrationSpec)
     lidar: dict[str, Any] = Field(default_factory=dict)  # LidarEffects overrides, e.g. {random_drop: 0.1}
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
+    speedometer: SpeedometerSpec | None = Field(default_factory=SpeedometerSpec)
 
     @model_validator(mode="after")
     def _drive_fits(self) -> Recipe:

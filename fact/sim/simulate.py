@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from tqdm import tqdm
 
+from fact.geometry import relative, se3_log
 from fact.io.scene import Scene
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
@@ -20,7 +21,10 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
     rng = scan_rng(recipe)
     scans = [lidar.scan(T, rng) for T in tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress)]
     sensor = get_sensor(recipe.sensor)
-    dt = recipe.drive.scan_every / sensor.rate_hz
+    times = np.arange(len(gt)) * recipe.drive.scan_every / sensor.rate_hz
+    speeds = None
+    if recipe.speedometer is not None:
+        speeds = recipe.speedometer.measure(sensor_speeds(gt, times), np.random.default_rng([recipe.seed, 23]))
     return Scene(
         scans=scans,
         poses=gt.copy(),
@@ -28,13 +32,29 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
         sensor=sensor,
         gt_poses=gt,
         name=recipe.name,
-        timestamps=np.arange(len(gt)) * dt,
+        timestamps=times,
         meta={
             "source": "simulated",
             "recipe": recipe.model_dump(mode="json"),
             "vehicle": recipe.vehicle.model_dump(mode="json"),  # VehicleLimits.from_dict reads it
         },
+        speeds=speeds,
     )
+
+
+def sensor_speeds(poses: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The sensor's speed (m/s) at each pose: the path lengths of the steps before and after it (each the arc of
+    its constant twist) over their time, one-sided at the ends (exact on a line at constant acceleration and on
+    a circle at constant speed)."""
+    arcs = np.array([np.linalg.norm(se3_log(relative(a, b))[3:]) for a, b in zip(poses[:-1], poses[1:])])
+    dts = np.diff(times)
+    if len(arcs) == 0:
+        return np.zeros(len(poses))
+    mean = arcs / dts  # each step's mean speed, the speed at its middle under constant acceleration
+    if len(arcs) == 1:
+        return np.full(2, mean[0])
+    inner = (arcs[:-1] + arcs[1:]) / (dts[:-1] + dts[1:])
+    return np.maximum(np.concatenate([[2 * mean[0] - inner[0]], inner, [2 * mean[-1] - inner[-1]]]), 0.0)
 
 
 def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
