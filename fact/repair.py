@@ -26,7 +26,7 @@ import numpy as np
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS
 from fact.io.scene import Edge, Scene
-from fact.mapping.candidates import Candidate, pose_distance, refine_hypotheses, refine_holding_axis
+from fact.mapping.candidates import Candidate, pose_distance, refine_holding_axis, refine_hypotheses
 from fact.mapping.degeneracy import scan_constraint
 from fact.mapping.registration import crop_range
 from fact.predict import EdgePrediction, Predictor, summarise

@@ -13,8 +13,8 @@ from fact.mapping.candidates import (
     information_without_axis,
     keep_along_axis,
     pose_distance,
-    refine_hypotheses,
     refine_holding_axis,
+    refine_hypotheses,
 )
 from fact.mapping.degeneracy import Constraint
 from fact.mapping.registration import crop_range
@@ -134,7 +134,12 @@ def test_weak_axis_candidate_takes_the_motion_model_along_the_axis_and_the_evide
     assert by_evidence.best.candidate.source == WEAK_SOURCE and by_evidence.weak_axis == tuple(axis)
     assert not by_evidence.measured_axis
     # with measured speeds the motion model's distance along the axis is a measurement: the edge keeps it
-    assert speeds is not None and measured.best.candidate.source == WEAK_SOURCE and measured.weak_axis is None and measured.measured_axis
+    assert (
+        speeds is not None
+        and measured.best.candidate.source == WEAK_SOURCE
+        and measured.weak_axis is None
+        and measured.measured_axis
+    )
 
 
 def test_keep_along_axis_and_information_without_axis():

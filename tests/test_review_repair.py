@@ -4,6 +4,7 @@ by repair; FACT is stood in for by a scorer of the true error, so every verdict 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from simdrive import urban_drive
 from fact.geometry import epsilon, from_xyz_rpy, pcr_class, relative
 from fact.io.scene import load_scene, save_scene
 from fact.predict import summarise
+from fact.repair import WEAK_SOURCE
 from factviz.journal import JOURNAL_NAME
 from factviz.review import NoImprovement, Review
 
@@ -108,15 +110,21 @@ def test_a_weak_axis_repair_leaves_that_axis_to_the_graph(drive, tmp_path):
 
     save_scene(drive, tmp_path / "s")
     scene = load_scene(tmp_path / "s")
-    scene.gt_poses = drive.gt_poses
+    scene.gt_poses, scene.speeds = drive.gt_poses, None  # no measured speeds: the motion model guesses the axis
     r = _review(scene, {2: from_xyz_rpy(0.6, 0.0, 0.0, 0.0, 0.0, 0.0)}, root=tmp_path / "s")
     for e in r.states:  # an information that constrains every direction alike
         e.edge.information = np.eye(6) * 100.0
     axis = np.array([1.0, 0.0, 0.0])
     scene.constraints[2] = Constraint(0.001, tuple(axis))  # scan 2 as if in a corridor along its x
-    p = r.propose_repair(2)
-    assert p.weak_axis == tuple(axis) and p.improves and "weak axis" in p.note
-    assert p.T[0, 3] == pytest.approx(r._motion_guess(2, {2})[0, 3], abs=1e-9)  # along the axis: the motion model
+    found = r.propose_repair(2)
+    weak = next(v for v in found.candidates if v.candidate.source == WEAK_SOURCE)
+    assert weak.candidate.T[0, 3] == pytest.approx(r._motion_guess(2, {2})[0, 3], abs=1e-9)  # the motion model's
+    if found.method == WEAK_SOURCE:
+        p = found
+    else:  # scan 2 is no real corridor: GICP from the measurement lands as near the motion model's guess
+        assert found.improves and r.true_epsilon(2, found.T) < 0.01 and r.true_epsilon(2, weak.candidate.T) < 0.01
+        p = replace(found, T=weak.candidate.T, prediction=weak.prediction, method=WEAK_SOURCE, weak_axis=tuple(axis))
+    assert p.weak_axis == tuple(axis) and p.improves
     r.apply(p)
     info = r.states[2].edge.information
     b = p.T[:3, :3].T @ axis
@@ -134,6 +142,24 @@ def test_a_weak_axis_repair_leaves_that_axis_to_the_graph(drive, tmp_path):
     )  # replayed from the journal: the scene's own information, the axis taken out again
 
 
+def test_with_measured_speeds_a_weak_axis_repair_keeps_that_axis(drive, tmp_path):
+    from fact.mapping.degeneracy import Constraint
+
+    save_scene(drive, tmp_path / "s")
+    scene = load_scene(tmp_path / "s")
+    scene.gt_poses = drive.gt_poses
+    assert scene.speeds is not None  # the simulated speedometer's
+    r = _review(scene, {2: from_xyz_rpy(0.6, 0.0, 0.0, 0.0, 0.0, 0.0)})
+    for e in r.states:
+        e.edge.information = np.eye(6) * 100.0
+    scene.constraints[2] = Constraint(0.001, (1.0, 0.0, 0.0))
+    assert "kinematics" in r.flags(2) and r.kinematics[2].worst == "measured_speed"  # 0.6 m off the speeds
+    p = r.propose_repair(2)
+    assert p.weak_axis is None and p.improves and "measured speeds" in p.note
+    r.apply(p)
+    assert np.array_equal(r.states[2].edge.information, np.eye(6) * 100.0) and r.true_epsilon(2) < 0.1
+
+
 class BlindPredictor(TruthPredictor):
     """A FACT that sees no error at all (a slide along a weak axis looks aligned to it): always I0."""
 
@@ -142,15 +168,13 @@ class BlindPredictor(TruthPredictor):
 
 
 def test_an_edge_only_the_registration_flags_is_fixed_when_the_repair_moves_it(drive):
-    from dataclasses import replace
-
     r = _review(drive, {2: from_xyz_rpy(0.4, 0.0, 0.0, 0.0, 0.0, 0.0)})
     r.predictor = BlindPredictor(drive)
     for k, s in enumerate(r.states):  # FACT blind on every edge; the registration moves edge 2 on by 0.4 m
         s.prediction = replace(summarise(np.eye(5)[0], s.edge.target, s.edge.source, s.edge.kind),
                                drift_m=0.4 if k == 2 else 0.0)  # fmt: skip
     r._recompute()
-    assert r.flags(2) == ("registration",) and r.fact_blind(2) and not r.flags(1)
+    assert r.flags(2) == ("registration", "kinematics") and r.fact_blind(2) and not r.flags(1)  # and the speeds
     same = r.propose_snap(2, r.states[2].edge.T)  # moves nothing: no fix though FACT's verdict holds
     assert not same.improves
     with pytest.raises(NoImprovement, match="does not move the edge"):

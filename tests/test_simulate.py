@@ -15,8 +15,7 @@ from fact.mapping.evidence import VehicleLimits
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
 from fact.sensors import HDL32E
-from fact.sim.recipe import load_recipe
-from fact.sim.recipe import Recipe, SpeedometerSpec
+from fact.sim.recipe import Recipe, SpeedometerSpec, load_recipe
 from fact.sim.simulate import sensor_speeds, simulate_scans
 
 RECIPES = Path(__file__).resolve().parent.parent / "scenes"

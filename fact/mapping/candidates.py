@@ -18,7 +18,7 @@ GLOBAL_VOXEL_M = 1.0  # FPFH on 1 m voxels: ~0.2 s for an HDL-32E pair, and the 
 GLOBAL_FEATURE_RADIUS_M = 5.0
 SAME_POSE_M = 0.05  # refined results closer than this (translation + 10 m x rotation angle) are one candidate
 # Point-to-plane stages of the refinement with one translation held: (voxel, max correspondence) in metres
-HELD_STAGES = ((0.5, 1.0), (0.2, 0.3))
+HELD_STAGES = ((0.5, 1.0), (0.2, 0.3), (0.1, 0.2))
 HELD_ITERATIONS = 15
 
 
