@@ -12,8 +12,9 @@ Where the target scan is weakly constrained (fact.mapping.degeneracy), one candi
 its weak axis from the motion model, when there is one, and refines the other five degrees of freedom with it
 held (fact.mapping.candidates.refine_holding_axis): a registration may not see a slide along that axis.
 Applied, it leaves that axis to the pose graph, unless the scene has measured speeds (Scene.speeds): then the
-motion model's distance along the axis is a measurement, and the edge keeps it. A weak scan is rarely flat: its registration has local optima
-along the axis (a corridor's doors and lights), and the refined starts are kept beside it.
+motion model's distance along the axis is a measurement, and the edge keeps it. A weak scan is rarely flat:
+its registration has local optima along the axis (a corridor's doors and lights), and the refined starts are
+kept beside it.
 """
 
 from __future__ import annotations

@@ -3,6 +3,8 @@
 A body drives with constant velocity and yaw rate (so linear/slerp interpolation between any two of its poses is
 exact); its lidar sees planes. Each cloud is 2 rows of points in a padded layout with the fields out of x, y, z
 order, a row padding, NaN, (0, 0, 0) and (0, 0, z) points; the odometry topic runs at twice the cloud rate.
+Optional speed topics (TwistStamped at 25 Hz, wheel Odometry at 20 Hz, off the cloud stamps) carry the linear
+velocity SPEED_DIR * (1 + t - t0), linear in time, so its speed interpolated at a cloud stamp is speed_at exactly.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ LAYOUT = np.dtype({"names": ["intensity", "z", "ring", "x", "y", "t"],
                    "offsets": [0, 4, 8, 12, 16, 24], "itemsize": 36})  # fmt: skip
 ROW_PAD = 12
 DATATYPE = {"<f4": 7, "<u2": 4, "<f8": 8}
-PC2, ODOM = "sensor_msgs/msg/PointCloud2", "nav_msgs/msg/Odometry"
+PC2, ODOM, TWIST = "sensor_msgs/msg/PointCloud2", "nav_msgs/msg/Odometry", "geometry_msgs/msg/TwistStamped"
+SPEED_DIR = (3.0, 4.0, 1.0)  # body-frame linear velocity at t0, m/s: speed hypot(3, 4) = 5 (z is not over ground)
 
 
 def seconds(ns: int) -> float:
@@ -37,6 +40,17 @@ def body_pose(t: float) -> np.ndarray:
     T[:3, :3] = (Rotation.from_euler("z", 0.3 * dt) * Rotation.from_euler("x", 0.1)).as_matrix()
     T[:3, 3] = [2.0 + 1.5 * dt, -1.0 + 0.4 * dt, 0.5 + 0.05 * dt]
     return T
+
+
+def velocity(t: float) -> tuple[float, float, float]:
+    """The speed topics' body-frame linear velocity at time t (s)."""
+    f = 1.0 + t - seconds(T0_NS)
+    return tuple(f * c for c in SPEED_DIR)
+
+
+def speed_at(t: float) -> float:
+    """The speed over ground the speed topics carry at time t (s)."""
+    return 5.0 * (1.0 + t - seconds(T0_NS))
 
 
 @dataclass
@@ -103,8 +117,8 @@ def cloud_msg(store, ns: int, rec: np.ndarray, fields: list[tuple[str, int, int]
                   point_step=rec.dtype.itemsize, row_step=row_step, data=data.ravel(), is_dense=False)  # fmt: skip
 
 
-def odom_msg(store, ns: int, T_world_body: np.ndarray):
-    """A nav_msgs/Odometry message with the pose T_world_body."""
+def odom_msg(store, ns: int, T_world_body: np.ndarray, linear=(0.0, 0.0, 0.0)):
+    """A nav_msgs/Odometry message with the pose T_world_body and the twist's linear velocity."""
     T = store.types
     x, y, z, w = Rotation.from_matrix(T_world_body[:3, :3]).as_quat()
     pose = T["geometry_msgs/msg/Pose"](
@@ -112,7 +126,7 @@ def odom_msg(store, ns: int, T_world_body: np.ndarray):
         orientation=T["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w),
     )
     v3 = T["geometry_msgs/msg/Vector3"]
-    twist = T["geometry_msgs/msg/Twist"](linear=v3(0.0, 0.0, 0.0), angular=v3(0.0, 0.0, 0.0))
+    twist = T["geometry_msgs/msg/Twist"](linear=v3(*linear), angular=v3(0.0, 0.0, 0.0))
     return T[ODOM](
         header=_header(store, ns, "odom"),
         child_frame_id="base_link",
@@ -121,20 +135,43 @@ def odom_msg(store, ns: int, T_world_body: np.ndarray):
     )
 
 
-def drive_messages(store, drive: Drive, cloud_topics=("/points",), odom_topic: str | None = "/odom"):
-    """(topic, msgtype, receive time ns, message) of a drive: clouds received 3 ms after their stamp."""
+def twist_msg(store, ns: int, linear):
+    """A geometry_msgs/TwistStamped message with the linear velocity."""
+    T = store.types
+    v3 = T["geometry_msgs/msg/Vector3"]
+    twist = T["geometry_msgs/msg/Twist"](linear=v3(*linear), angular=v3(0.0, 0.0, 0.3))
+    return T[TWIST](header=_header(store, ns, "base_link"), twist=twist)
+
+
+def drive_messages(
+    store,
+    drive: Drive,
+    cloud_topics=("/points",),
+    odom_topic: str | None = "/odom",
+    twist_topic: str | None = None,
+    wheel_topic: str | None = None,
+):
+    """(topic, msgtype, receive time ns, message) of a drive: clouds received 3 ms after their stamp; with
+    ``twist_topic`` / ``wheel_topic`` also the speed topics (TwistStamped / Odometry of velocity())."""
     out = [(tp, PC2, ns + 3_000_000, cloud_msg(store, ns, rec)) for tp in cloud_topics
            for ns, rec in zip(drive.stamps_ns, drive.raw, strict=True)]  # fmt: skip
     if odom_topic:
         for k in range(-1, 2 * len(drive.stamps_ns)):  # 20 Hz, one before the first cloud and one after the last
             ns = T0_NS + k * PERIOD_NS // 2
             out.append((odom_topic, ODOM, ns, odom_msg(store, ns, body_pose(seconds(ns)))))
+    end = drive.stamps_ns[-1] + PERIOD_NS
+    if twist_topic:  # 25 Hz from 80 ms before the first cloud
+        for ns in range(T0_NS - 80_000_000, end, 40_000_000):
+            out.append((twist_topic, TWIST, ns + 1_000_000, twist_msg(store, ns, velocity(seconds(ns)))))
+    if wheel_topic:  # 20 Hz from 25 ms before the first cloud; the pose is not the body's (wheel odometry drifts)
+        for ns in range(T0_NS - 25_000_000, end, 50_000_000):
+            out.append((wheel_topic, ODOM, ns, odom_msg(store, ns, np.eye(4), velocity(seconds(ns)))))
     return out
 
 
-def write_bag(path: Path, kind: str, messages) -> Path:
+def write_bag(path: Path, kind: str, messages, empty=()) -> Path:
     """Write a bag of kind ros1 (.bag file), sqlite3 or mcap (ROS 2 folder); ``messages(store)`` gives the
-    (topic, msgtype, ns, message) to write."""
+    (topic, msgtype, ns, message) to write; ``empty`` (topic, msgtype) topics get no messages."""
     from rosbags.rosbag1 import Writer as Writer1
     from rosbags.rosbag2 import StoragePlugin
     from rosbags.rosbag2 import Writer as Writer2
@@ -147,7 +184,7 @@ def write_bag(path: Path, kind: str, messages) -> Path:
         plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[kind]
         writer, serialize = Writer2(path, version=9, storage_plugin=plugin), store.serialize_cdr
     with writer:
-        conns = {}
+        conns = {topic: writer.add_connection(topic, msgtype, typestore=store) for topic, msgtype in empty}
         for topic, msgtype, ns, msg in sorted(messages(store), key=lambda m: m[2]):
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=store)

@@ -6,7 +6,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosbag_fixture import LAYOUT, T0_NS, body_pose, cloud_msg, drive_messages, make_drive, seconds, write_bag
+from rosbag_fixture import (
+    LAYOUT,
+    T0_NS,
+    TWIST,
+    body_pose,
+    cloud_msg,
+    drive_messages,
+    make_drive,
+    seconds,
+    speed_at,
+    twist_msg,
+    velocity,
+    write_bag,
+)
 
 from fact.errors import FactError
 from fact.geometry import from_xyz_rpy
@@ -220,6 +233,86 @@ def test_source_errors(tmp_path):
         import_rosbag(tmp_path / "junk.bag")
 
 
+# Speeds over ground: a file or a topic beside the lidar.
+
+SPEEDS = np.array([speed_at(t) for t in STAMPS])  # 5 * (1 + t - t0): 5.0, 5.5, ... 7.5 m/s
+
+
+def _speed_messages(store):
+    return drive_messages(store, DRIVE, twist_topic="/twist", wheel_topic="/wheel")
+
+
+@pytest.fixture(scope="module")
+def speed_bags(tmp_path_factory) -> dict[str, Path]:
+    """The drive plus a TwistStamped /twist and an Odometry /wheel speed topic, and an empty TwistStamped /dead."""
+    root = tmp_path_factory.mktemp("speed_bags")
+    return {kind: write_bag(root / name, kind, _speed_messages, empty=[("/dead", TWIST)])
+            for kind, name in (("ros1", "speeds.bag"), ("mcap", "speeds_mcap"))}  # fmt: skip
+
+
+@pytest.mark.parametrize("kind", ["ros1", "mcap"])
+@pytest.mark.parametrize("speed_topic", ["/twist", "/wheel"])
+def test_speed_topic_interpolated_at_the_cloud_stamps(speed_bags, kind, speed_topic):
+    scene = import_rosbag(speed_bags[kind], odom_topic="/odom", speed_topic=speed_topic)
+    assert_drive(scene)  # the speed topics change nothing else
+    np.testing.assert_allclose(scene.speeds, SPEEDS, rtol=0, atol=1e-9)  # hypot(x, y), not z; header stamps
+    assert scene.meta["speeds"] == f"topic {speed_topic}"
+    kept = import_rosbag(speed_bags[kind], odom_topic="/odom", speed_topic=speed_topic, first=1, step=2)
+    np.testing.assert_allclose(kept.speeds, SPEEDS[[1, 3, 5]], rtol=0, atol=1e-9)
+
+
+def test_no_speeds_without_an_option(speed_bags):
+    scene = import_rosbag(speed_bags["ros1"], odom_topic="/odom")
+    assert scene.speeds is None and "speeds" not in scene.meta
+
+
+def test_speeds_file_on_the_cloud_stamps(bags, tmp_path):
+    (tmp_path / "v.txt").write_text("".join(f"{t:.6f} {2 * (t - STAMPS[0]):.6f}\n" for t in (STAMPS[0], STAMPS[-1])))
+    scene = import_rosbag(bags["ros1"], poses=bags["tum"], speeds=tmp_path / "v.txt")
+    np.testing.assert_allclose(scene.speeds, [0.0, 0.2, 0.4, 0.6, 0.8, 1.0], rtol=0, atol=1e-6)
+    assert scene.meta["speeds"] == str(tmp_path / "v.txt")
+    (tmp_path / "per_scan.txt").write_text("1\n2\n3\n4\n5\n6\n")  # one per cloud of the topic: the kept ones used
+    scene = import_rosbag(bags["mcap"], odom_topic="/odom", speeds=tmp_path / "per_scan.txt", step=2)
+    assert np.array_equal(scene.speeds, [1, 3, 5])
+    (tmp_path / "late.txt").write_text(f"{STAMPS[0] + 60} 1.0\n{STAMPS[0] + 61} 1.0\n")
+    with pytest.raises(FactError, match="late.txt: 6 of 6 scans lie outside the speeds' time range"):
+        import_rosbag(bags["ros1"], poses=bags["tum"], speeds=tmp_path / "late.txt")
+
+
+def test_speed_topic_errors(speed_bags, tmp_path):
+    bag = speed_bags["ros1"]
+    with pytest.raises(FactError, match=r"no speed topic '/can' in the bag \(topics: /dead \(geometry_msgs/msg/Twist"):
+        import_rosbag(bag, odom_topic="/odom", speed_topic="/can")
+    with pytest.raises(
+        FactError,
+        match="speed topic /points holds sensor_msgs/msg/PointCloud2, not nav_msgs/msg/Odometry or "
+        "geometry_msgs/msg/TwistStamped",
+    ):
+        import_rosbag(bag, odom_topic="/odom", speed_topic="/points")
+    with pytest.raises(FactError, match="speeds.bag: speed topic /dead holds no messages"):
+        import_rosbag(bag, odom_topic="/odom", speed_topic="/dead")
+    with pytest.raises(FactError, match="--speed-topic /odom is also --odom-topic: speeds must come from a source "
+                       "independent of the poses"):  # fmt: skip
+        import_rosbag(bag, odom_topic="/odom", speed_topic="/odom")
+    (tmp_path / "v.txt").write_text("1\n" * 6)
+    with pytest.raises(FactError, match="give --speeds or --speed-topic, not both"):
+        import_rosbag(bag, odom_topic="/odom", speeds=tmp_path / "v.txt", speed_topic="/twist")
+
+
+def test_speed_topic_outside_the_clouds_time(tmp_path):
+    def early(store):  # a twist from 1.05 s to 0.25 s before the first cloud
+        ends = range(T0_NS - 1_050_000_000, T0_NS - 250_000_000 + 1, 100_000_000)
+        twist = [("/twist", TWIST, ns, twist_msg(store, ns, velocity(seconds(ns)))) for ns in ends]
+        return drive_messages(store, DRIVE) + twist
+
+    bag = write_bag(tmp_path / "early.bag", "ros1", early)
+    with pytest.raises(FactError, match=r"early.bag: topic /twist: 3 of 6 scans lie outside .* \(first: scan 3 "):
+        import_rosbag(bag, odom_topic="/odom", speed_topic="/twist")
+    # within 0.5 s of the series' end: the end value
+    scene = import_rosbag(bag, odom_topic="/odom", speed_topic="/twist", last=2)
+    np.testing.assert_allclose(scene.speeds, [3.75] * 3, rtol=0, atol=1e-9)
+
+
 # The command line, end to end.
 
 
@@ -245,6 +338,19 @@ def test_cli_odom_topic(bags, tmp_path):
 
     assert run([str(bags["ros1"]), "--out", str(tmp_path / "s"), "--odom-topic", "/odom", "--last", "2"]) == 0
     assert_drive(load_scene(tmp_path / "s"), idx=range(3))
+
+
+def test_cli_speed_topic(speed_bags, tmp_path, capsys):
+    from fact.io.scene import load_scene
+
+    args = [str(speed_bags["mcap"]), "--out", str(tmp_path / "s"), "--odom-topic", "/odom"]
+    assert run([*args, "--speed-topic", "/wheel"]) == 0
+    np.testing.assert_allclose(load_scene(tmp_path / "s").speeds, SPEEDS, rtol=0, atol=1e-9)
+    capsys.readouterr()
+    assert run([*args[:2], str(tmp_path / "t"), "--odom-topic", "/odom", "--speed-topic", "/odom"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "independent of the poses (e.g. wheel odometry or the CAN bus" in err, err
+    assert not (tmp_path / "t").exists()
 
 
 def _odom_only(store):

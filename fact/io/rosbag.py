@@ -2,7 +2,9 @@
 
 The scan poses are T_world_body @ T_body_lidar, the body poses from a trajectory file (TUM: interpolated at the
 clouds' header stamps; KITTI: one per kept scan), from a nav_msgs/Odometry topic (interpolated likewise) or, with
-neither, from odometry over the scans. The decoded clouds are held in memory: --first/--last/--step bound it.
+neither, from odometry over the scans. Speeds over ground (Scene.speeds) may come from a speeds file or from an
+Odometry/TwistStamped topic of a source independent of the poses (wheel odometry, CAN bus). The decoded clouds are
+held in memory: --first/--last/--step bound it.
 """
 
 from __future__ import annotations
@@ -20,12 +22,15 @@ from fact.io.assemble import check_count, frame_indices, scene_from_scans
 from fact.io.importers import Option, require
 from fact.io.kitti_poses import read_kitti_poses
 from fact.io.scene import Odometry, Scan, Scene
+from fact.io.speeds import interpolate_speeds, read_speeds
 from fact.io.transform import read_transform
 from fact.io.tum import read_tum
 from fact.sensors import get_sensor
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 ODOMETRY = "nav_msgs/msg/Odometry"
+TWIST = "geometry_msgs/msg/TwistStamped"
+SPEED_TYPES = (ODOMETRY, TWIST)  # the message types of --speed-topic
 # sensor_msgs/PointField datatypes INT8 .. FLOAT64.
 FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 INTENSITY_FIELDS = ("intensity", "reflectivity", "i")
@@ -136,13 +141,31 @@ def odometry_pose(msg: Any, where: str) -> np.ndarray:
     return T
 
 
+def message_speed(msg: Any, msgtype: str) -> float:
+    """Speed over ground (m/s) of an Odometry message (its twist, in the child/body frame) or a TwistStamped:
+    hypot of the linear velocity's x and y."""
+    v = msg.twist.twist.linear if msgtype == ODOMETRY else msg.twist.linear
+    return float(np.hypot(v.x, v.y))
+
+
+def _listing(topics: dict[str, Any]) -> str:
+    return ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items())) or "none"
+
+
+def _speed_topic(topics: dict[str, Any], topic: str, path: Path) -> None:
+    """Check that ``topic`` is in the bag and holds one of SPEED_TYPES."""
+    if topic not in topics:
+        raise FactError(f"no speed topic {topic!r} in the bag (topics: {_listing(topics)})", path)
+    if topics[topic].msgtype not in SPEED_TYPES:
+        raise FactError(f"speed topic {topic} holds {topics[topic].msgtype}, not {' or '.join(SPEED_TYPES)}", path)
+
+
 def _topic(topics: dict[str, Any], topic: str, msgtype: str, path: Path) -> str:
     """The topic to read (the only one of ``msgtype`` when ``topic`` is empty), checked for its type."""
     found = sorted(name for name, info in topics.items() if info.msgtype == msgtype)
     listing = f"{msgtype} topics: {', '.join(found) or 'none'}"
     if not topic and not found:
-        have = ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items())) or "none"
-        raise FactError(f"no {msgtype} topic in the bag (topics: {have})", path)
+        raise FactError(f"no {msgtype} topic in the bag (topics: {_listing(topics)})", path)
     if not topic and len(found) > 1:
         raise FactError(f"{len(found)} {listing}: choose one with --topic", path)
     topic = topic or found[0]
@@ -155,7 +178,8 @@ def _topic(topics: dict[str, Any], topic: str, msgtype: str, path: Path) -> str:
 
 @dataclass
 class BagClouds:
-    """What one pass over a bag found: the kept clouds of a topic and the odometry messages, if asked for."""
+    """What one pass over a bag found: the kept clouds of a topic and the odometry and speed messages, if asked
+    for."""
 
     path: Path
     topic: str
@@ -165,6 +189,8 @@ class BagClouds:
     stamps: list[float] = field(default_factory=list)  # header stamps of the kept clouds, s
     odom_t: list[float] = field(default_factory=list)
     odom_T: list[np.ndarray] = field(default_factory=list)  # T_world_body
+    speed_t: list[float] = field(default_factory=list)
+    speed_v: list[float] = field(default_factory=list)  # m/s
 
 
 @contextmanager
@@ -185,9 +211,11 @@ def _messages(reader: Any, topics: tuple[str, ...], path: Path) -> Iterator[tupl
             yield con, raw
 
 
-def read_bag(path: Path, topic: str, odom_topic: str, select: Callable[[int], range]) -> BagClouds:
+def read_bag(
+    path: Path, topic: str, odom_topic: str, select: Callable[[int], range], speed_topic: str = ""
+) -> BagClouds:
     """One pass over the bag: the clouds ``select(n)`` keeps of the n on ``topic`` and, if named, the
-    odometry messages of ``odom_topic``."""
+    odometry messages of ``odom_topic`` and the speeds of ``speed_topic``."""
     require("rosbags", "rosbag")
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
@@ -199,14 +227,20 @@ def read_bag(path: Path, topic: str, odom_topic: str, select: Callable[[int], ra
         topic = _topic(reader.topics, topic, POINTCLOUD2, path)
         if odom_topic:
             _topic(reader.topics, odom_topic, ODOMETRY, path)
+        if speed_topic:
+            _speed_topic(reader.topics, speed_topic, path)
         n = reader.topics[topic].msgcount
         out, k = BagClouds(path, topic, n, select(n)), 0
-        for con, raw in _messages(reader, (topic, odom_topic), path):
-            if con.topic == odom_topic:
+        for con, raw in _messages(reader, (topic, odom_topic, speed_topic), path):
+            if con.topic != topic:
                 with _unreadable(path):
                     msg = reader.deserialize(raw, con.msgtype)
-                out.odom_t.append(stamp_s(msg))
-                out.odom_T.append(odometry_pose(msg, f"{path}: {odom_topic}"))
+                if con.topic == odom_topic:
+                    out.odom_t.append(stamp_s(msg))
+                    out.odom_T.append(odometry_pose(msg, f"{path}: {odom_topic}"))
+                if con.topic == speed_topic:
+                    out.speed_t.append(stamp_s(msg))
+                    out.speed_v.append(message_speed(msg, con.msgtype))
                 continue
             if k in out.sel:
                 with _unreadable(path):
@@ -247,6 +281,29 @@ def body_poses(bag: BagClouds, poses: Path | None, pose_format: str, odom_topic:
     return None, "odometry"
 
 
+def scan_speeds(bag: BagClouds, speeds: Path | None, speed_topic: str) -> tuple[np.ndarray | None, str | None]:
+    """Speeds over ground (m/s) of the kept scans and where they came from (None, None: no speeds)."""
+    stamps = np.asarray(bag.stamps, dtype=np.float64)
+    if speeds is not None:
+        return read_speeds(speeds, bag.n, stamps, bag.sel), str(speeds)
+    if not speed_topic:
+        return None, None
+    if not bag.speed_t:
+        raise FactError(f"speed topic {speed_topic} holds no messages", bag.path)
+    where = f"{bag.path}: topic {speed_topic}"
+    return interpolate_speeds(np.array(bag.speed_t), np.array(bag.speed_v), stamps, where), f"topic {speed_topic}"
+
+
+def check_speed_source(speeds: Path | None, speed_topic: str, odom_topic: str) -> None:
+    """Refuse two speed sources, and speeds taken from the odometry whose poses are being checked."""
+    if speeds is not None and speed_topic:
+        raise FactError("give --speeds or --speed-topic, not both")
+    if speed_topic and speed_topic == odom_topic:
+        raise FactError(f"--speed-topic {speed_topic} is also --odom-topic: speeds must come from a source "
+                        "independent of the poses (e.g. wheel odometry or the CAN bus, not the odometry being "
+                        "checked)")  # fmt: skip
+
+
 def import_rosbag(
     source: str | Path,
     *,
@@ -260,14 +317,21 @@ def import_rosbag(
     last: int | None = None,
     step: int = 1,
     odometry: Odometry | None = None,
+    speeds: Path | None = None,
+    speed_topic: str | None = None,
 ) -> Scene:
     """Scene of the PointCloud2 messages first..last (inclusive) by step of a bag, in bag order, held in memory.
 
     Scan poses are T_world_body @ ``extrinsic`` (T_body_lidar, default identity) with the body poses from
-    ``poses`` or ``odom_topic``; with neither, ``odometry(scans, sensor)`` estimates the lidar poses."""
+    ``poses`` or ``odom_topic``; with neither, ``odometry(scans, sensor)`` estimates the lidar poses. Speeds over
+    ground from a ``speeds`` file (fact.io.speeds, on the cloud stamps' clock) or a ``speed_topic`` of
+    SPEED_TYPES (interpolated at the cloud stamps); that topic must not be ``odom_topic``."""
+    speed_topic = speed_topic or ""
+    check_speed_source(speeds, speed_topic, odom_topic)
     path, model = bag_path(source), get_sensor(sensor)
-    bag = read_bag(path, topic, odom_topic, lambda n: frame_indices(n, first, last, step))
+    bag = read_bag(path, topic, odom_topic, lambda n: frame_indices(n, first, last, step), speed_topic)
     T_world_body, pose_source = body_poses(bag, poses, pose_format, odom_topic)
+    scan_v, speed_source = scan_speeds(bag, speeds, speed_topic)
     if T_world_body is None:
         if extrinsic is not None:
             raise FactError("--extrinsic applies to the body poses of --poses or --odom-topic, not to odometry")
@@ -278,8 +342,11 @@ def import_rosbag(
         est = T_world_body @ (np.eye(4) if extrinsic is None else read_transform(extrinsic))
     meta = {"source": "rosbag", "bag": str(path), "topic": bag.topic, "poses": pose_source,
             "extrinsic": None if extrinsic is None else str(extrinsic), "first": first, "last": last, "step": step}  # fmt: skip
+    if speed_source is not None:
+        meta["speeds"] = speed_source
     return scene_from_scans(bag.scans, model, poses=est, timestamps=np.asarray(bag.stamps, dtype=np.float64),
-                            odometry=odometry, name=path.stem if path.is_file() else path.name, meta=meta)  # fmt: skip
+                            speeds=scan_v, odometry=odometry, name=path.stem if path.is_file() else path.name,
+                            meta=meta)  # fmt: skip
 
 
 # The importer interface (fact.io.importers).
@@ -297,6 +364,14 @@ OPTIONS = (
     Option("last", int | None, None, "last cloud index (inclusive)"),
     Option("step", int, 1, "keep every step-th cloud"),
     Option("odometry", str, "icp_p2l", "odometry without --poses or --odom-topic: icp_p2l, gicp or kiss"),
+    Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows on the cloud stamps' clock)"),
+    Option(
+        "speed_topic",
+        str | None,
+        None,
+        "Odometry or TwistStamped topic of speeds independent of the poses "
+        "(wheel odometry, CAN bus), interpolated at the cloud stamps",
+    ),
 )
 
 

@@ -65,9 +65,9 @@ REFERENCE_EDGES = 3  # trusted odometry neighbours per side in the kinematic ref
 CYCLE_TOL_M = 0.10  # a consistent short cycle's residual: the I1/I2 class bound, below it an edge is good
 CYCLE_DRIFT = 0.005  # plus 0.5 % of the path length, a good lidar odometry's drift (KITTI leaders 0.5-1 %)
 CYCLE_TOL_RAD = 0.01
+CYCLE_DRIFT_RAD_PER_M = 1e-4  # ~3x the rotation drift of KITTI's leading lidar odometry (0.002 deg/m)
 SPEED_NOISE_MPS = 0.1  # a speed source's noise: wheel encoders, CAN speed, GNSS/INS velocity
 SPEED_SCALE_TOL = 0.03  # and its scale error: an uncalibrated tyre radius is off by 1-3 %
-CYCLE_DRIFT_RAD_PER_M = 1e-4  # ~3x the rotation drift of KITTI's leading lidar odometry (0.002 deg/m)
 
 
 @dataclass(frozen=True)
