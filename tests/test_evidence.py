@@ -172,23 +172,42 @@ def test_measured_speeds_catch_a_slide_between_keyframes_that_the_neighbours_can
     poses, t, v = accelerating(dt=0.5)  # keyframes half a second apart, 1 m/s^2
     scene = scene_of(poses, t)
     slide(scene, 12, (0.5, 0, 0))  # 1 m/s off over 0.5 s: 2 m/s^2 against the neighbours, within the limits
+    slide(scene, 3, (0.22, 0, 0))  # beyond the noise at 12 m/s, under the bar: not flagged, no longer confirmed
     assert implausible(kinematic_evidence(scene)) == []
     scene.speeds = v
     ev = kinematic_evidence(scene)
     assert implausible(ev) == [12] and ev[12].worst == "measured_speed"
-    # tolerance 0.05 / 0.5 + 0.1 + 0.03 v, v the trapezoid of the true speeds (exact under constant acceleration)
-    assert ev[12].measured_speed == pytest.approx((v[12] + v[13]) / 2)
-    assert ev[12].ratio == pytest.approx(1.0 / (0.2 + 0.03 * ev[12].measured_speed))
-    assert all(e.speed == pytest.approx(e.measured_speed) for k, e in enumerate(ev) if k != 12)
+    # noise tolerance 0.05 / 0.5 + 0.1 + 0.015 v m/s, v the trapezoid of the true speeds (exact under constant
+    # acceleration); flagged against the larger of it and the 0.25 m bar over 0.5 s
+    v12 = ev[12].measured_speed
+    assert v12 == pytest.approx((v[12] + v[13]) / 2)
+    assert ev[12].measured_ratio == pytest.approx(1.0 / (0.2 + 0.015 * v12))
+    assert ev[12].ratio == pytest.approx(0.5 / max(0.25, (0.2 + 0.015 * v12) * 0.5)) and not ev[12].speed_agrees
+    assert not ev[3].implausible and not ev[3].speed_agrees and ev[3].measured_ratio > 1
+    assert all(
+        e.speed == pytest.approx(e.measured_speed) and e.speed_agrees for k, e in enumerate(ev) if k not in (3, 12)
+    )
 
 
 def test_noisy_measured_speeds_raise_no_false_alarm():
     poses, t, v = accelerating(n=200)
     scene = scene_of(poses, t)
     rng = np.random.default_rng(1)
-    scene.speeds = np.maximum(v * 1.02 + 0.05 * rng.standard_normal(len(v)), 0)  # 2 % scale error, 5 cm/s noise
+    scene.speeds = np.maximum(v * 1.04 + 0.05 * rng.standard_normal(len(v)), 0)  # 4 % scale error, 5 cm/s noise
     ev = kinematic_evidence(scene)
     assert implausible(ev) == [] and max(e.ratio for e in ev) < 1.0
+
+
+def test_the_speeds_scale_is_calibrated_against_the_registration_ignoring_bad_edges():
+    poses, t, v = accelerating(n=40)
+    scene = scene_of(poses, t)
+    scene.speeds = v * 0.95  # a tyre radius 5 % small
+    for k in (5, 6, 7, 20):
+        slide(scene, k, (1.5, 0, 0))  # a tenth of the edges off by 1.5 m: the median is not moved
+    ev = kinematic_evidence(scene)
+    assert implausible(ev) == [5, 6, 7, 20]
+    good = [e for k, e in enumerate(ev) if k not in (5, 6, 7, 20)]
+    assert all(e.measured_speed == pytest.approx(e.speed, rel=2e-3) and e.measured_ratio < 0.05 for e in good)
 
 
 def test_motion_model_guess_takes_its_distance_from_the_measured_speeds():

@@ -16,11 +16,13 @@ rate) exceeds VehicleLimits; the speed and acceleration limits are widened by wh
 error does (odometry_noise_m / dt, / dt^2).
 
 Measured speed: where the scene has the speeds of a source beside the lidar (Scene.speeds: wheel odometry,
-the CAN bus, GNSS/INS), the path an edge must span is their trapezoid 0.5 (v_a + v_b) dt long (exact under
-constant acceleration). An edge whose path (the arc of its constant twist) differs from it by more than the
-registration's noise plus the speed source's (SPEED_NOISE_MPS, SPEED_SCALE_TOL) is implausible
-("measured_speed") and nobody's reference: a slide along a corridor changes the distance driven, which no
-other check sees edge by edge. The motion model takes the path's length from the speeds too, its direction
+the CAN bus, GNSS/INS), calibrated in scale against the registration (speed_scale: the median ratio over the
+edges), the path an edge must span is their trapezoid 0.5 (v_a + v_b) dt long (exact under constant
+acceleration). An edge whose path (the arc of its constant twist) differs from it by more than the
+registration's noise plus the speed source's (SPEED_NOISE_MPS, SPEED_SCALE_TOL) is nobody's reference, and
+implausible ("measured_speed") when it is also off by MEASURED_BAR_M, the bar of FACT's flag: a slide along
+a corridor changes the distance driven, which no other check sees edge by edge. Within the noise, the speeds
+confirm the edge's distance (``speed_agrees``). The motion model takes the path's length from the speeds too, its direction
 and rotation from the neighbours.
 
 Cycles: a loop (i, j, T_i_j) and the odometry path from i to j form a cycle with residual E = T_i_j^-1 T_chain
@@ -56,7 +58,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
 from fact.errors import FactError
-from fact.geometry import invert, relative, rotation_angle, se3_exp, se3_log
+from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, invert, relative, rotation_angle, se3_exp, se3_log
 from fact.io.scene import Edge, Scene
 
 TimeSource = Literal["timestamps", "rate"]
@@ -67,7 +69,10 @@ CYCLE_DRIFT = 0.005  # plus 0.5 % of the path length, a good lidar odometry's dr
 CYCLE_TOL_RAD = 0.01
 CYCLE_DRIFT_RAD_PER_M = 1e-4  # ~3x the rotation drift of KITTI's leading lidar odometry (0.002 deg/m)
 SPEED_NOISE_MPS = 0.1  # a speed source's noise: wheel encoders, CAN speed, GNSS/INS velocity
-SPEED_SCALE_TOL = 0.03  # and its scale error: an uncalibrated tyre radius is off by 1-3 %
+SPEED_SCALE_TOL = 0.015  # its scale error left after calibration (speed_scale): load, tyre wear, a lever arm
+SCALE_MIN_MPS = 1.0  # steps slower than this do not calibrate the speeds' scale
+SCALE_MIN_STEPS = 5
+MEASURED_BAR_M = CLASS_BOUNDS_M[BAD_CLASS - 1]  # an edge is implausible off its speeds by I3's bound (0.25 m)
 
 
 @dataclass(frozen=True)
@@ -109,7 +114,7 @@ class KinematicEvidence:
     worst: Limit  # the limit that gave the ratio
     implausible: bool
     measured_speed: float | None = None  # m/s: the scene's speeds at the two scans, averaged; None without
-    measured_ratio: float | None = None  # how far its path's speed is off that, over the tolerance
+    measured_ratio: float | None = None  # how far its path's speed is off that, over the noise tolerance
 
     @property
     def speed_agrees(self) -> bool:
@@ -188,7 +193,19 @@ def _timeline(scene: Scene, edges: Sequence[Edge]) -> tuple[list[_Step], TimeSou
         if e.kind == "odometry" and np.isfinite(dt := t[b] - t[a]) and dt > 0:
             speed = None if v is None else 0.5 * float(v[a] + v[b])
             steps.append(_Step(k, a, 0.5 * (t[a] + t[b]), float(dt), e.T if e.target == a else invert(e.T), speed))
+    if (scale := speed_scale(steps)) != 1.0:
+        for s in steps:
+            s.measured_speed *= scale
     return sorted(steps, key=lambda s: s.mid), found[1]
+
+
+def speed_scale(steps: Sequence[_Step]) -> float:
+    """The factor that calibrates the measured speeds against the registration: the median over the steps
+    moving at SCALE_MIN_MPS or more of path speed over measured speed (a wheel's radius is off by a few %;
+    the median ignores a minority of bad edges); 1 with fewer than SCALE_MIN_STEPS such steps."""
+    ratios = [float(np.linalg.norm(s.rate[3:])) / s.measured_speed for s in steps
+              if s.measured_speed is not None and s.measured_speed >= SCALE_MIN_MPS]  # fmt: skip
+    return float(np.median(ratios)) if len(ratios) >= SCALE_MIN_STEPS else 1.0
 
 
 def _sides(steps: list[_Step], i: int, skip: Collection[int], count: int) -> list[_Step]:
@@ -247,21 +264,25 @@ def kinematic_evidence(
             "yaw_rate": yaw / lim.max_yaw_rate,
             "lateral_acceleration": speed * yaw / lim.max_lateral_acceleration,
         }
-        if s.k in off:
-            ratios["measured_speed"] = off[s.k]
+        if s.k in off:  # the distance off the speeds, against the noise or the flag bar, the larger
+            ratios["measured_speed"] = off[s.k] / max(1.0, MEASURED_BAR_M / (_speed_tolerance(s, lim) * s.dt))
         w = max(ratios, key=ratios.__getitem__)
         out[s.k] = KinematicEvidence(s.dt, source, speed, acc, yaw, speed * yaw, ratios[w], w, ratios[w] > 1.0,
                                      s.measured_speed, off.get(s.k))  # fmt: skip
     return out
 
 
+def _speed_tolerance(s: _Step, lim: VehicleLimits) -> float:
+    """m/s: the registration's noise and the speed source's."""
+    return lim.odometry_noise_m / s.dt + SPEED_NOISE_MPS + SPEED_SCALE_TOL * (s.measured_speed or 0.0)
+
+
 def _off_measured_speed(s: _Step, lim: VehicleLimits) -> float | None:
     """How far the step's speed along its path (the arc of its constant twist) is off the measured speed, over
-    the tolerance: the registration's noise and the speed source's; None without speeds."""
-    if (v := s.measured_speed) is None:
+    the tolerance; None without speeds."""
+    if s.measured_speed is None:
         return None
-    tol = lim.odometry_noise_m / s.dt + SPEED_NOISE_MPS + SPEED_SCALE_TOL * v
-    return abs(float(np.linalg.norm(s.rate[3:])) - v) / tol
+    return abs(float(np.linalg.norm(s.rate[3:])) - s.measured_speed) / _speed_tolerance(s, lim)
 
 
 def _odometry_paths(n: int, edges: Sequence[Edge]) -> Callable[[int, int], list[tuple[int, int, int]] | None]:

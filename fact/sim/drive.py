@@ -106,7 +106,12 @@ def _distance_at(t: np.ndarray, time: np.ndarray, s: np.ndarray, v: np.ndarray) 
     return np.minimum(s[i] + v[i] * tau + 0.5 * acc * tau**2, s[i + 1])
 
 
-def drive_poses(
+def drive_poses(world: World, sensor: SensorModel, **kw) -> np.ndarray:
+    """(N,4,4) T_world_sensor of drive_states (same arguments)."""
+    return drive_states(world, sensor, **kw)[0]
+
+
+def drive_states(
     world: World,
     sensor: SensorModel,
     *,
@@ -120,8 +125,9 @@ def drive_poses(
     wander_m: float = 0.3,
     speed_jitter: float = 0.05,
     limits: DriveLimits = DriveLimits(),
-) -> np.ndarray:
-    """(N,4,4) T_world_sensor of a vehicle driving world.path from start_m, one per sensor frame kept.
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,4,4) T_world_sensor of a vehicle driving world.path from start_m, one per sensor frame kept, and its
+    speed along the path at each (N,), m/s.
 
     Frames come at sensor.rate_hz; every k-th is kept (n_scans kept frames, or all within duration_s).
     The vehicle wanders a little in its lane and steers along it like a driver (follow_path: never tighter
@@ -179,7 +185,8 @@ def drive_poses(
     pitch += 0.003 * _smooth_noise(rng, sk, (15.0, 60.0))
     roll += 0.002 * _smooth_noise(rng, sk, (15.0, 60.0))
     z += sensor_height
-    return np.stack([from_xyz_rpy(p[k, 0], p[k, 1], z[k], roll[k], pitch[k], yaw[k]) for k in range(len(sk))])
+    poses = np.stack([from_xyz_rpy(p[k, 0], p[k, 1], z[k], roll[k], pitch[k], yaw[k]) for k in range(len(sk))])
+    return poses, np.interp(sk, s, v)
 
 
 def poses_from_trajectory(

@@ -11,7 +11,8 @@ Example (see scenes/*.yaml)::
     vehicle: {max_yaw_rate: 1.5}     # optional: the car's limits, for the kinematic check (scene.meta)
     speedometer: {scale_sd: 0.01}    # optional: the simulated speed source (null: the scene has no speeds)
 
-The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``.
+The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``,
+``get_drive(r, world)`` (poses and true speeds).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from fact.io.kitti_poses import read_kitti_poses
 from fact.io.tum import read_tum
 from fact.mapping.evidence import VehicleLimits
 from fact.sensors import SENSORS, get_sensor
-from fact.sim.drive import DriveLimits, drive_poses, poses_from_trajectory
+from fact.sim.drive import DriveLimits, drive_states, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
 from fact.sim.worlds import World, build_world, style_params
 
@@ -223,14 +224,20 @@ def get_lidar(recipe: Recipe, world: World) -> Lidar:
 
 def get_poses(recipe: Recipe, world: World) -> np.ndarray:
     """Ground-truth (N,4,4) T_world_sensor of the recipe's drive."""
+    return get_drive(recipe, world)[0]
+
+
+def get_drive(recipe: Recipe, world: World) -> tuple[np.ndarray, np.ndarray | None]:
+    """Ground-truth (N,4,4) T_world_sensor of the recipe's drive and its true speeds (N,), m/s (None for a
+    replayed trajectory file, which has only poses)."""
     d = recipe.drive
     if d.trajectory is not None:
         if d.trajectory_format == "kitti":
             traj = read_kitti_poses(d.trajectory)
         else:
             traj = read_tum(d.trajectory)[1]
-        return poses_from_trajectory(traj[: d.n_scans], world=world, sensor_height=d.sensor_height_m)
-    return drive_poses(
+        return poses_from_trajectory(traj[: d.n_scans], world=world, sensor_height=d.sensor_height_m), None
+    return drive_states(
         world,
         get_sensor(recipe.sensor),
         speed_mps=d.speed_mps,

@@ -10,21 +10,22 @@ from fact.io.scene import Scene
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
 from fact.sensors import get_sensor
-from fact.sim.recipe import Recipe, get_lidar, get_poses, get_world, scan_rng
+from fact.sim.recipe import Recipe, get_drive, get_lidar, get_world, scan_rng
 
 
 def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
     """Scans along the recipe's drive with ground-truth poses; the estimate is still the ground truth."""
     world = get_world(recipe)
     lidar = get_lidar(recipe, world)
-    gt = get_poses(recipe, world)
+    gt, true_speeds = get_drive(recipe, world)
     rng = scan_rng(recipe)
     scans = [lidar.scan(T, rng) for T in tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress)]
     sensor = get_sensor(recipe.sensor)
     times = np.arange(len(gt)) * recipe.drive.scan_every / sensor.rate_hz
     speeds = None
     if recipe.speedometer is not None:
-        speeds = recipe.speedometer.measure(sensor_speeds(gt, times), np.random.default_rng([recipe.seed, 23]))
+        true_speeds = sensor_speeds(gt, times) if true_speeds is None else true_speeds
+        speeds = recipe.speedometer.measure(true_speeds, np.random.default_rng([recipe.seed, 23]))
     return Scene(
         scans=scans,
         poses=gt.copy(),
@@ -43,7 +44,7 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
 
 
 def sensor_speeds(poses: np.ndarray, times: np.ndarray) -> np.ndarray:
-    """The sensor's speed (m/s) at each pose: the path lengths of the steps before and after it (each the arc of
+    """The sensor's speed (m/s) at each pose of a trajectory without speeds: the path lengths of the steps before and after it (each the arc of
     its constant twist) over their time, one-sided at the ends (exact on a line at constant acceleration and on
     a circle at constant speed)."""
     arcs = np.array([np.linalg.norm(se3_log(relative(a, b))[3:]) for a, b in zip(poses[:-1], poses[1:])])
