@@ -42,6 +42,7 @@ class Scan:
 
     points: np.ndarray  # (N,3) float32
     intensity: np.ndarray | None = None  # (N,) float32
+    times: np.ndarray | None = None  # (N,) float32 s, each point's firing time from the scan's (fact.mapping.deskew)
 
 
 @dataclass

@@ -9,8 +9,9 @@ import numpy as np
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.geometry import invert
+from fact.geometry import invert, se3_log
 from fact.io.scene import Edge, Odometry, Scan
+from fact.mapping.deskew import deskew, sweep_twist
 from fact.mapping.registration import (
     COARSE,
     COARSE_FIRST_MAX_CORR,
@@ -29,6 +30,13 @@ InitGuess = Literal["constant_velocity", "identity"]
 ODOMETRY_DEFAULTS: dict[str, dict] = {"icp_p2l": {"max_corr": 0.5}}
 
 
+def deskewed_scan(scan: Scan, twist: np.ndarray) -> Scan:
+    """The scan's points in its reference frame (fact.mapping.deskew) by the body twist; without times, itself."""
+    if scan.times is None:
+        return scan
+    return Scan(deskew(scan.points, scan.times, twist), scan.intensity)
+
+
 def _chained(
     scans: Sequence[Scan],
     sensor: SensorModel | None,
@@ -37,16 +45,27 @@ def _chained(
     bar: tqdm,
     reg_kw: dict,
     coarse: bool,
+    dt: np.ndarray | None = None,
 ) -> tuple[list[np.ndarray], list[RegResult]]:
+    """The chained registration; with ``dt`` (s between consecutive scans), each scan with per-point times is
+    deskewed first by the constant-velocity prediction (the previous motion over its time), as kiss-icp does."""
     rel, results = [], []
     target = crop_range(scans[0].points, sensor)
     for k in range(1, len(scans)):
-        source = crop_range(scans[k].points, sensor)
+        scan = scans[k]
+        if dt is not None and rel:
+            scan = deskewed_scan(scan, se3_log(rel[-1]) / dt[k - 2])
+        source = crop_range(scan.points, sensor)
         guess = rel[-1] if (init == "constant_velocity" and rel) else np.eye(4)
         if coarse:
             wide = {**COARSE, "max_corr": COARSE_FIRST_MAX_CORR} if not rel else COARSE
             guess = register(source, target, guess, "gicp", **wide, information="small_gicp").T
         res = register(source, target, guess, method, **reg_kw)
+        if dt is not None and not rel and scan.times is not None:  # no prediction yet: deskew by this motion, again
+            twist = se3_log(res.T) / dt[0]
+            target = crop_range(deskewed_scan(scans[0], twist).points, sensor)
+            source = crop_range(deskewed_scan(scan, twist).points, sensor)
+            res = register(source, target, res.T, method, **reg_kw)
         rel.append(res.T)
         results.append(res)
         target = source
@@ -84,14 +103,17 @@ def estimate_odometry(
     start_pose: np.ndarray | None = None,
     progress: bool = True,
     coarse: bool = True,
+    times: np.ndarray | None = None,
     **reg_kw,
 ) -> tuple[np.ndarray, list[RegResult]]:
     """Poses T_world_sensor (poses[0] = start_pose or identity) and one RegResult per consecutive pair.
 
     Pair (k-1, k) registers scan k into scan k-1 from the previous relative motion ('constant_velocity') or
     identity, refined first by a coarse GICP stage unless ``coarse`` is False; extra keywords go to the
-    registration function, over ``ODOMETRY_DEFAULTS``. 'kiss' runs kiss-icp's scan-to-map pipeline (its own motion model; ``init`` is ignored) and reports results without
-    quality numbers (NaN) and with the shared information model (registration.pair_information).
+    registration function, over ``ODOMETRY_DEFAULTS``. 'kiss' runs kiss-icp's scan-to-map pipeline (its own
+    motion model; ``init`` is ignored) and reports results without quality numbers (NaN) and with the shared
+    information model (registration.pair_information). With the scan ``times`` (s), scans that carry per-point
+    times are deskewed before they are registered (see deskew_scans for the scans to keep).
     """
     if len(scans) == 0:
         raise FactError("odometry needs at least one scan")
@@ -109,12 +131,19 @@ def estimate_odometry(
                        for k, T in enumerate(rel)]  # fmt: skip
         else:
             reg_kw = {**ODOMETRY_DEFAULTS.get(method, {}), **reg_kw}
-            rel, results = _chained(scans, sensor, method, init, bar, reg_kw, coarse)
+            dt = None if times is None else np.diff(np.asarray(times, np.float64))
+            rel, results = _chained(scans, sensor, method, init, bar, reg_kw, coarse, dt)
     poses = np.empty((len(scans), 4, 4))
     poses[0] = np.eye(4) if start_pose is None else start_pose
     for k, T in enumerate(rel):
         poses[k + 1] = poses[k] @ T
     return poses, results
+
+
+def deskew_scans(scans: Sequence[Scan], poses: np.ndarray, times: np.ndarray) -> list[Scan]:
+    """Each scan deskewed by the body twist its estimated poses imply (fact.mapping.deskew.sweep_twist: the
+    motion between its neighbours), as a mapping pipeline hands on its clouds; scans without times unchanged."""
+    return [deskewed_scan(s, sweep_twist(poses, times, k)) for k, s in enumerate(scans)]
 
 
 def make_odometry(method: OdometryMethod = "gicp", **kw) -> Odometry:

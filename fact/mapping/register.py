@@ -15,10 +15,12 @@ from collections.abc import Sequence
 import numpy as np
 from tqdm import tqdm
 
+from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, relative
 from fact.io.scene import Edge, Scan, Scene
 from fact.mapping.degeneracy import translation_constraint
-from fact.mapping.odometry import estimate_odometry, odometry_edges_from
+from fact.mapping.evidence import scan_times
+from fact.mapping.odometry import deskew_scans, estimate_odometry, odometry_edges_from
 from fact.mapping.place import MAX_DISTANCE, PlaceMatch, place_matches, scan_contexts, shift_distance
 from fact.mapping.posegraph import loop_candidates, register_loops
 from fact.mapping.registration import COARSE, COARSE_FIRST_MAX_CORR, RegMethod, crop_range, register
@@ -85,12 +87,25 @@ def register_scene(
     loop_radius_m: float = 8.0,
     loop_min_gap: int = 30,
     place_recognition: bool = True,
+    deskew: bool = False,
     progress: bool = True,
 ) -> Scene:
     """Replace the scene's estimated poses and graph by odometry (+ loop closures, see loop_edges) from its
     scans. The odometry starts at the scene's first estimated pose; the ground truth (if any) is never read.
+
+    With ``deskew``, scans with per-point times are deskewed as a mapping pipeline does: each by the odometry's
+    constant-velocity prediction before it is registered, and the scene keeps them deskewed by the motion its
+    estimated poses imply (fact.mapping.odometry.deskew_scans); the loops are registered on those.
     """
-    poses, results = estimate_odometry(scene.scans, scene.sensor, method, start_pose=scene.poses[0], progress=progress)
+    times = None
+    if deskew and any(s.times is not None for s in scene.scans):
+        if (found := scan_times(scene)) is None:
+            raise FactError("deskewing needs the scan times (timestamps, or the sensor's rate)")
+        times = found[0]
+    poses, results = estimate_odometry(scene.scans, scene.sensor, method, start_pose=scene.poses[0], times=times,
+                                       progress=progress)  # fmt: skip
+    if times is not None:
+        scene.scans = deskew_scans(scene.scans, poses, times)
     edges = odometry_edges_from(results)
     if loops:
         edges += loop_edges(

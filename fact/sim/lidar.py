@@ -1,7 +1,10 @@
 """Spinning-lidar simulation: ray casting of a world mesh (open3d RaycastingScene) with sensor effects.
 
-A scan is one instantaneous revolution: ego-motion distortion (rolling shutter over the 50-100 ms
-sweep) is ignored, as if the scans were already deskewed. No moving objects, no multiple returns.
+A scan is one revolution. Given the sensor's body twist over the sweep, each azimuth column fires from its own
+pose (fact.mapping.deskew: times from the scan's reference, mid-sweep facing forward; the head spins clockwise
+seen from above, from the back through the front to the back) and the points lie in the sensor frame of their
+firing, as a real lidar's raw sweep; without one the revolution is instantaneous. No moving objects, no
+multiple returns.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import open3d as o3d
 import trimesh
 
 from fact.io.scene import Scan
+from fact.mapping.deskew import firing_poses
 from fact.sensors import SensorModel
 from fact.sim.worlds import World
 
@@ -34,11 +38,12 @@ class LidarEffects:
     elevation_jitter_rad: float = 3.0e-4  # std of a fixed per-beam calibration offset
     random_phase: bool = True  # each revolution starts at a random azimuth
     intensity_noise: float = 0.03
+    sweep_motion: bool = False  # each firing from its own pose along the drive (raw sweeps, per-point times)
 
     @classmethod
     def ideal(cls) -> LidarEffects:
         """Exact ranges, no drops, nominal beams, fixed azimuths."""
-        return cls(False, None, 0.0, 0.0, 0.0, 0.0, 80.0, 0.0, False, 0.0, False, 0.0)
+        return cls(False, None, 0.0, 0.0, 0.0, 0.0, 80.0, 0.0, False, 0.0, False, 0.0, False)
 
 
 class RayScene:
@@ -64,7 +69,8 @@ class RayScene:
         return cls(world)
 
     def cast(self, origin: np.ndarray, directions: np.ndarray, nthreads: int = 0):
-        """First hits of rays from one world point: distance (inf if none), face index, unit face normal."""
+        """First hits of rays from one world point (3,) or one per ray (N,3): distance (inf if none), face index,
+        unit face normal."""
         rays = np.empty((len(directions), 6), np.float32)
         rays[:, :3] = np.asarray(origin, dtype=np.float64) - self.origin
         rays[:, 3:] = directions
@@ -100,16 +106,31 @@ class Lidar:
         d[..., 2] = self._sin_el
         return d.reshape(-1, 3)
 
-    def scan(self, T_world_sensor: np.ndarray, rng: np.random.Generator) -> Scan:
-        """One revolution from a pose: points (float32, sensor frame) and intensity in [0,1]."""
+    def firing_times(self, phase: float = 0.0) -> np.ndarray:
+        """(azimuth_steps,) s from the reference time of each azimuth column of directions(phase): -T/2 at the
+        back, 0 facing forward, +T/2 at the back again (the head spins clockwise: azimuth falls with time)."""
+        az = phase + 2.0 * np.pi * np.arange(self.sensor.azimuth_steps) / self.sensor.azimuth_steps
+        return -np.angle(np.exp(1j * az)) / (2.0 * np.pi * self.sensor.rate_hz)
+
+    def scan(self, T_world_sensor: np.ndarray, rng: np.random.Generator, twist: np.ndarray | None = None) -> Scan:
+        """One revolution from a pose: points (float32, sensor frame) and intensity in [0,1]. With the body
+        ``twist`` over the sweep (rotation rate, velocity in the sensor frame), each column fires from its own
+        pose, the points lie in its frame and the scan carries their times."""
         fx, s = self.effects, self.sensor
         phase = rng.uniform(0.0, 2.0 * np.pi / s.azimuth_steps) if fx.random_phase else 0.0
         d = self.directions(phase)
-        R = T_world_sensor[:3, :3]
-        t, prim, normal = self.scene.cast(T_world_sensor[:3, 3], d @ R.T, self.nthreads)
+        R, origin, times = T_world_sensor[:3, :3], T_world_sensor[:3, 3], None
+        world_d = d @ R.T
+        if twist is not None:
+            times = np.repeat(self.firing_times(phase), s.beams)  # azimuth-major, as directions
+            R_fire, t_fire = firing_poses(twist, self.firing_times(phase))
+            R_fire, t_fire = np.repeat(R_fire, s.beams, axis=0), np.repeat(t_fire, s.beams, axis=0)
+            origin = t_fire @ R.T + T_world_sensor[:3, 3]
+            world_d = np.einsum("ij,njk,nk->ni", R, R_fire, d)
+        t, prim, normal = self.scene.cast(origin, world_d.astype(np.float32), self.nthreads)
         hit = np.flatnonzero(np.isfinite(t) & (t <= s.max_range_m + 1.0))
         d, r, prim = d[hit], t[hit].astype(np.float64), prim[hit]
-        cos_i = np.clip(np.abs(((normal[hit] @ R) * d).sum(1)), 1e-3, 1.0)  # normals into the sensor frame
+        cos_i = np.clip(np.abs((normal[hit] * world_d[hit]).sum(1)), 1e-3, 1.0)
         refl = self.scene.reflectivity[prim]
         n = len(r)
         if fx.beam_range_bias_m:
@@ -132,10 +153,11 @@ class Lidar:
             keep &= rng.random(n) < 1.0 / (1.0 + power ** (-1.0 / 0.3))
         beam = hit[keep] % s.beams
         r, d, cos_i, refl = r[keep], d[keep], cos_i[keep], refl[keep]
+        times = None if times is None else times[hit][keep].astype(np.float32)
         inten = refl * self.beam_gain[beam] * (0.3 + 0.7 * cos_i) * (1.0 - 0.4 * (r / s.max_range_m) ** 2)
         inten = inten + rng.normal(0.0, 1.0, len(r)) * fx.intensity_noise
         points = (d * r[:, None]).astype(np.float32)
-        return Scan(points, np.clip(inten, 0.0, 1.0).astype(np.float32))
+        return Scan(points, np.clip(inten, 0.0, 1.0).astype(np.float32), times)
 
 
 def simulate_scan(

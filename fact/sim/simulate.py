@@ -7,6 +7,7 @@ from tqdm import tqdm
 
 from fact.geometry import relative, se3_log
 from fact.io.scene import Scene
+from fact.mapping.deskew import sweep_twist
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
 from fact.sensors import get_sensor
@@ -19,9 +20,11 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
     lidar = get_lidar(recipe, world)
     gt, true_speeds = get_drive(recipe, world)
     rng = scan_rng(recipe)
-    scans = [lidar.scan(T, rng) for T in tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress)]
     sensor = get_sensor(recipe.sensor)
     times = np.arange(len(gt)) * recipe.drive.scan_every / sensor.rate_hz
+    moving = lidar.effects.sweep_motion
+    scans = [lidar.scan(T, rng, sweep_twist(gt, times, k) if moving else None)
+             for k, T in enumerate(tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress))]  # fmt: skip
     speeds = None
     if recipe.speedometer is not None:
         true_speeds = sensor_speeds(gt, times) if true_speeds is None else true_speeds
@@ -65,4 +68,5 @@ def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
     if reg.method == "perturbed":
         return perturbed_graph(scene, seed=recipe.seed, **loops)
-    return register_scene(scene, method=reg.method, **loops, place_recognition=reg.place_recognition, progress=progress)
+    return register_scene(scene, method=reg.method, **loops, place_recognition=reg.place_recognition,
+                          deskew=reg.deskew, progress=progress)  # fmt: skip
