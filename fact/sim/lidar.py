@@ -3,8 +3,8 @@
 A scan is one revolution. Given the sensor's body twist over the sweep, each azimuth column fires from its own
 pose (fact.mapping.deskew: times from the scan's reference, mid-sweep facing forward; the head spins clockwise
 seen from above, from the back through the front to the back) and the points lie in the sensor frame of their
-firing, as a real lidar's raw sweep; without one the revolution is instantaneous. No moving objects, no
-multiple returns.
+firing, as a real lidar's raw sweep; without one the revolution is instantaneous. Moving actors
+(fact.sim.actors) are where they are at the scan's time. No multiple returns.
 """
 
 from __future__ import annotations
@@ -112,10 +112,17 @@ class Lidar:
         az = phase + 2.0 * np.pi * np.arange(self.sensor.azimuth_steps) / self.sensor.azimuth_steps
         return -np.angle(np.exp(1j * az)) / (2.0 * np.pi * self.sensor.rate_hz)
 
-    def scan(self, T_world_sensor: np.ndarray, rng: np.random.Generator, twist: np.ndarray | None = None) -> Scan:
+    def scan(
+        self,
+        T_world_sensor: np.ndarray,
+        rng: np.random.Generator,
+        twist: np.ndarray | None = None,
+        dynamic: RayScene | None = None,
+    ) -> Scan:
         """One revolution from a pose: points (float32, sensor frame) and intensity in [0,1]. With the body
         ``twist`` over the sweep (rotation rate, velocity in the sensor frame), each column fires from its own
-        pose, the points lie in its frame and the scan carries their times."""
+        pose, the points lie in its frame and the scan carries their times. ``dynamic``: what else is in the
+        world at this scan's time (fact.sim.actors), hit where it is nearer than the static world."""
         fx, s = self.effects, self.sensor
         phase = rng.uniform(0.0, 2.0 * np.pi / s.azimuth_steps) if fx.random_phase else 0.0
         d = self.directions(phase)
@@ -128,10 +135,15 @@ class Lidar:
             origin = t_fire @ R.T + T_world_sensor[:3, 3]
             world_d = np.einsum("ij,njk,nk->ni", R, R_fire, d)
         t, prim, normal = self.scene.cast(origin, world_d.astype(np.float32), self.nthreads)
+        refl = self.scene.reflectivity[np.where(np.isfinite(t), prim, 0)]
+        if dynamic is not None:
+            t2, prim2, normal2 = dynamic.cast(origin, world_d.astype(np.float32), self.nthreads)
+            near = t2 < t
+            t, normal = np.where(near, t2, t), np.where(near[:, None], normal2, normal)
+            refl = np.where(near, dynamic.reflectivity[np.where(near, prim2, 0)], refl)
         hit = np.flatnonzero(np.isfinite(t) & (t <= s.max_range_m + 1.0))
-        d, r, prim = d[hit], t[hit].astype(np.float64), prim[hit]
+        d, r, refl = d[hit], t[hit].astype(np.float64), refl[hit]
         cos_i = np.clip(np.abs((normal[hit] * world_d[hit]).sum(1)), 1e-3, 1.0)
-        refl = self.scene.reflectivity[prim]
         n = len(r)
         if fx.beam_range_bias_m:
             r = r + self.beam_bias[hit % s.beams]

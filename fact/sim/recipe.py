@@ -10,6 +10,7 @@ Example (see scenes/*.yaml)::
     registration: {method: gicp, loop_radius_m: 8, loop_min_gap: 30}
     vehicle: {max_yaw_rate: 1.5}     # optional: the car's limits, for the kinematic check (scene.meta)
     speedometer: {scale_sd: 0.01}    # optional: the simulated speed source (null: the scene has no speeds)
+    actors: {vehicles_per_km: 10, pedestrians_per_km: 30}   # optional: moving actors (default none)
 
 The ``get_*`` factories turn a recipe into plain calls: ``get_world(r)``, ``get_lidar(r, world)``, ``get_poses(r, world)``,
 ``get_drive(r, world)`` (poses and true speeds).
@@ -128,6 +129,13 @@ class VehicleSpec(_Strict):
         return VehicleLimits.from_dict(self.model_dump())
 
 
+class ActorsSpec(_Strict):
+    """Moving actors (fact.sim.actors): oncoming vehicles and pedestrians per km of the world's path."""
+
+    vehicles_per_km: float = Field(0.0, ge=0, le=200)
+    pedestrians_per_km: float = Field(0.0, ge=0, le=500)
+
+
 class SpeedometerSpec(_Strict):
     """The vehicle's speed source beside the lidar (wheel odometry): the true speed of the sensor at each scan,
     scaled by one error drawn per drive (an uncalibrated tyre radius) plus white noise (Scene.speeds)."""
@@ -152,6 +160,7 @@ class Recipe(_Strict):
     lidar: dict[str, Any] = Field(default_factory=dict)  # LidarEffects overrides, e.g. {random_drop: 0.1}
     vehicle: VehicleSpec = Field(default_factory=VehicleSpec)
     speedometer: SpeedometerSpec | None = Field(default_factory=SpeedometerSpec)
+    actors: ActorsSpec = Field(default_factory=ActorsSpec)
 
     @model_validator(mode="after")
     def _drive_fits(self) -> Recipe:

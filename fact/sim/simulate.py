@@ -11,6 +11,8 @@ from fact.mapping.deskew import sweep_twist
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.register import register_scene
 from fact.sensors import get_sensor
+from fact.sim.actors import actors_mesh, place_actors
+from fact.sim.lidar import RayScene
 from fact.sim.recipe import Recipe, get_drive, get_lidar, get_world, scan_rng
 
 
@@ -22,9 +24,13 @@ def simulate_scans(recipe: Recipe, progress: bool = True) -> Scene:
     rng = scan_rng(recipe)
     sensor = get_sensor(recipe.sensor)
     times = np.arange(len(gt)) * recipe.drive.scan_every / sensor.rate_hz
-    moving = lidar.effects.sweep_motion
-    scans = [lidar.scan(T, rng, sweep_twist(gt, times, k) if moving else None)
-             for k, T in enumerate(tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress))]  # fmt: skip
+    moving, a = lidar.effects.sweep_motion, recipe.actors
+    actors = place_actors(world, np.random.default_rng([recipe.seed, 31]), vehicles_per_km=a.vehicles_per_km,
+                          pedestrians_per_km=a.pedestrians_per_km)  # fmt: skip
+    scans = []
+    for k, T in enumerate(tqdm(gt, desc=f"simulate {recipe.name}", unit="scan", disable=not progress)):
+        dynamic = None if (placed := actors_mesh(world, actors, times[k])) is None else RayScene(*placed)
+        scans.append(lidar.scan(T, rng, sweep_twist(gt, times, k) if moving else None, dynamic))
     speeds = None
     if recipe.speedometer is not None:
         true_speeds = sensor_speeds(gt, times) if true_speeds is None else true_speeds
