@@ -30,6 +30,11 @@ def _pose_on_path(world, s):
     return T
 
 
+def _on_box(points, centre):
+    """Points within a car's half length of its centre, above the ground."""
+    return (np.linalg.norm(points[:, :2] - centre[:2], axis=1) <= 2.4) & (np.abs(points[:, 2] - centre[2]) <= 0.55)
+
+
 def test_a_static_only_recipe_has_no_actors(town):
     rec = load_recipe(RECIPES / "tiny.yaml")
     assert rec.actors.vehicles_per_km == 0 and rec.actors.pedestrians_per_km == 0
@@ -62,10 +67,7 @@ def test_an_actor_moves_between_scans_and_the_lidar_sees_it_where_it_is(town):
         static = lidar.scan(T, np.random.default_rng(0))
         world0 = static.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
 
-        def on_car(p):  # within the car's half length around its centre, above the ground
-            return (np.linalg.norm(p[:, :2] - centre[:2], axis=1) <= 2.4) & (np.abs(p[:, 2] - centre[2]) <= 0.55)
-
-        assert on_car(world).sum() > 50 and on_car(world0).sum() == 0
+        assert _on_box(world, centre).sum() > 50 and _on_box(world0, centre).sum() == 0
     s_path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(town.path, axis=0), axis=1))])
     for t, centre in zip((0.0, 2.0), seen):  # 3.6 m beside the path where 10 m/s has taken it along
         gap = np.linalg.norm(town.path - centre[:2], axis=1)
