@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
+from fact.io.deskewing import Deskew, deskew_import
 from fact.io.g2o import read_g2o
 from fact.io.pointcloud import LazyScans
 from fact.io.scene import Edge, Odometry, Scan, Scene, odometry_edges
@@ -80,9 +81,16 @@ def scene_from_scans(
     edges: list[Edge] | None = None,
     name: str = "scene",
     meta: dict | None = None,
+    deskew: Deskew | None = None,
 ) -> Scene:
     """A Scene of the scans; estimated poses given, or from ``odometry``; the edges given (a user's pose graph),
-    else consecutive odometry edges (the odometry's own when it ran)."""
+    else consecutive odometry edges (the odometry's own when it ran). With ``deskew``, the scans are deskewed by
+    their per-point times (fact.io.deskewing) and ``meta["deskewed"]`` is True."""
+    if deskew is not None:
+        scans, poses, odo_edges = deskew_import(scans, sensor, deskew, poses=poses, timestamps=timestamps,
+                                                odometry=odometry)  # fmt: skip
+        meta = {**(meta or {}), "deskewed": True}
+        edges = edges if edges is not None else odo_edges
     if poses is None:
         if odometry is None:
             raise FactError("no estimated poses: give a poses file or run odometry")
@@ -96,8 +104,9 @@ def scene_from_scans(
 
 
 def scene_from_files(files: Sequence[Path], sensor: SensorModel, **kw) -> Scene:
-    """scene_from_scans over scan files read lazily (fact.io.pointcloud.LazyScans)."""
-    return scene_from_scans(LazyScans(files), sensor, **kw)
+    """scene_from_scans over scan files read lazily (fact.io.pointcloud.LazyScans, per-point times from the
+    ``timestamps`` when given)."""
+    return scene_from_scans(LazyScans(files, stamps=kw.get("timestamps")), sensor, **kw)
 
 
 def check_count(n: int, n_scans: int, path: str | Path, what: str = "poses") -> None:

@@ -7,6 +7,7 @@ from typing import Literal
 
 from fact.errors import FactError
 from fact.io.assemble import check_count, graph_edges, natural_key, scene_from_files
+from fact.io.deskewing import Deskew, as_deskew
 from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses
 from fact.io.scene import Scene
@@ -24,10 +25,14 @@ def import_folder(
     sensor: str = "hdl32",
     graph_path: str | Path | None = None,
     speeds_path: str | Path | None = None,
+    deskew: Deskew | None = None,
 ) -> Scene:
     """Scene from a folder of .ply/.pcd/.bin scans (natural name order) and a KITTI or TUM poses file;
     the pose graph's edges from a g2o file when given (see graph_edges), else consecutive odometry edges;
-    speeds over ground from a speeds file or KITTI oxts folder when given (fact.io.speeds)."""
+    speeds over ground from a speeds file or KITTI oxts folder when given (fact.io.speeds). Per-point times
+    (PCD/PLY time fields) are relative to the TUM timestamps when given; ``deskew`` (fact.io.deskewing) deskews
+    the scans that have them by the poses, at the TUM timestamps or index / sensor rate."""
+    deskew = as_deskew(deskew)
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise FactError("scan folder not found", scans_dir)
@@ -61,6 +66,7 @@ def import_folder(
         edges=edges,
         name=scans_dir.name,
         meta=meta,
+        deskew=deskew,
     )
 
 
@@ -74,10 +80,12 @@ OPTIONS = (
     Option("sensor", str, "hdl32", "sensor preset: hdl32, hdl64 or os128"),
     Option("graph", Path | None, None, "pose graph (g2o, lidar frame) whose edges to score; default consecutive"),
     Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows) or KITTI oxts folder"),
+    Option("deskew", bool, False, "deskew scans by their per-point times (PCD/PLY time field) and the poses"),
 )
 
 
 def read_scene(source: Path, *, poses: Path, graph: Path | None = None, speeds: Path | None = None, odometry=None,
                **options) -> Scene:  # fmt: skip
-    """import_folder with the command's option names (the poses are given: no odometry)."""
+    """import_folder with the command's option names (the poses are given: no odometry; ``deskew``: the
+    deskewing function or None, fact.io.importers.Option)."""
     return import_folder(source, poses, graph_path=graph, speeds_path=speeds, **options)

@@ -30,7 +30,9 @@ class Option:
     """One option of an importer; on the command line it is --name with dashes. ``default=...`` makes it required.
 
     An option named ``odometry`` is a method name (icp_p2l, gicp, kiss; "none" where allowed) that the caller
-    turns into an ``Odometry`` callable (None for "none") before it calls read_scene.
+    turns into an ``Odometry`` callable (None for "none") before it calls read_scene. An option named ``deskew``
+    is a flag that the caller turns into the deskewing function, fact.mapping.odometry.deskew_scans (None when
+    off): fact.io does not import the mapping stage (fact.io.deskewing).
     """
 
     name: str

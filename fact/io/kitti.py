@@ -17,6 +17,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.io.assemble import check_count, frame_indices, graph_edges, scene_from_files
+from fact.io.deskewing import Deskew
 from fact.io.g2o import _floats
 from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
@@ -100,6 +101,7 @@ def import_kitti(
     odometry: Odometry | None = None,
     graph_path: str | Path | None = None,
     speeds_path: str | Path | None = None,
+    deskew: Deskew | bool | None = None,
 ) -> Scene:
     """Scene from a KITTI odometry sequence; scans first..last (inclusive) by step.
 
@@ -107,9 +109,13 @@ def import_kitti(
     (KITTI cam0 convention), else from ``odometry(scans, sensor)``. ``graph_path``: a g2o pose graph
     in the lidar frame over all the sequence's scans or the selected ones (folder.graph_edges).
     ``speeds_path``: speeds over ground (fact.io.speeds), e.g. the raw drive's oxts folder, per scan of the
-    sequence or of the selection, or time-speed rows on the clock of times.txt.
+    sequence or of the selection, or time-speed rows on the clock of times.txt. ``deskew`` is refused: the
+    velodyne .bin scans carry no per-point times.
     """
     root = Path(root)
+    if deskew:
+        raise FactError("KITTI velodyne .bin scans have no per-point times: nothing to deskew (leave out --deskew)",
+                        root)  # fmt: skip
     if not (root / "sequences").is_dir():
         raise FactError("not a KITTI odometry root (no sequences/ folder)", root)
     seq = _sequence_name(root, sequence)
@@ -187,6 +193,7 @@ OPTIONS = (
     Option("odometry", str, "icp_p2l", "odometry when --poses is not given: icp_p2l, gicp or kiss"),
     Option("graph", Path | None, None, "pose graph (g2o, lidar frame) whose edges to score; default consecutive"),
     Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows) or KITTI oxts folder"),
+    Option("deskew", bool, False, "deskew by per-point times: refused, KITTI .bin scans have none"),
 )
 
 

@@ -1,8 +1,9 @@
 """PLY and PCD point clouds (own numpy code, exact round trips) and the by-extension dispatcher.
 
 PLY: ascii, binary_little_endian and binary_big_endian; the vertex element's x, y, z (float or
-double), optional intensity and uchar red/green/blue; other properties and elements are skipped.
-PCD: DATA ascii, binary and binary_compressed (PCL's LZF); FIELDS x y z [intensity] [rgb], others skipped.
+double), optional intensity, uchar red/green/blue and a per-point time; other properties and elements are skipped.
+PCD: DATA ascii, binary and binary_compressed (PCL's LZF); FIELDS x y z [intensity] [rgb] [time], others skipped.
+The time is the first of fact.io.point_times.TIME_FIELDS (time, t, timestamp, offset_time); read_scan converts it.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.io.lzf import lzf_decompress
+from fact.io.point_times import point_times, time_field
 from fact.io.pointbin import check_points, read_bin, read_nuscenes_bin, write_bin, write_nuscenes_bin
 from fact.io.scene import Scan, ScanFiles
 
@@ -32,11 +34,13 @@ _ASCII_FMT = {"f": "%.9g", "d": "%.17g"}  # enough digits for exact float32 / fl
 
 @dataclass
 class Cloud:
-    """Points with optional per-point intensity and colours, as stored in a file."""
+    """Points with optional per-point intensity, colours and times, as stored in a file."""
 
     points: np.ndarray  # (N,3) float32 or float64
     intensity: np.ndarray | None = None  # (N,) float32
     colors: np.ndarray | None = None  # (N,3) uint8
+    times: np.ndarray | None = None  # (N,) the time field as stored (its own dtype; fact.io.point_times)
+    time_field: str | None = None  # its name
 
 
 # ---------------------------------------------------------------- shared parsing helpers
@@ -98,7 +102,7 @@ def _binary_rows(data: bytes, offset: int, dtype: np.dtype, n_rows: int, path: P
 
 
 def _cloud(fields: dict[str, np.ndarray], path: Path, color_names: tuple[str, ...]) -> Cloud:
-    """Pick x, y, z, intensity and colours out of named columns (names lower-case)."""
+    """Pick x, y, z, intensity, colours and the time out of named columns (names lower-case)."""
     missing = [c for c in "xyz" if c not in fields]
     if missing:
         raise FactError(f"no {', '.join(missing)} field (need x, y, z)", path)
@@ -115,11 +119,16 @@ def _cloud(fields: dict[str, np.ndarray], path: Path, color_names: tuple[str, ..
         packed = fields[color_names[0]]
         packed = packed.astype(np.float32).view(np.uint32) if packed.dtype.kind == "f" else packed.astype(np.uint32)
         colors = np.stack([(packed >> s) & 255 for s in (16, 8, 0)], axis=1).astype(np.uint8)
-    return Cloud(points, intensity, colors)
+    tname = time_field(fields)
+    times = None if tname is None else np.ascontiguousarray(fields[tname])
+    return Cloud(points, intensity, colors, times, tname)
 
 
-def _columns(points: np.ndarray, intensity: np.ndarray | None, path) -> list[tuple[str, np.dtype, np.ndarray]]:
-    """(name, dtype, values) of x, y, z and intensity; float64 points stay float64."""
+def _columns(
+    points: np.ndarray, intensity: np.ndarray | None, path, fields: dict[str, np.ndarray] | None = None
+) -> list[tuple[str, np.dtype, np.ndarray]]:
+    """(name, dtype, values) of x, y, z, intensity and the extra ``fields`` (their own dtype); float64 points stay
+    float64."""
     points = np.asarray(points)
     check_points(points, path)
     pdt = np.dtype("f8") if points.dtype == np.float64 else np.dtype("f4")
@@ -128,6 +137,11 @@ def _columns(points: np.ndarray, intensity: np.ndarray | None, path) -> list[tup
         if len(intensity) != len(points):
             raise ValueError(f"{len(intensity)} intensities for {len(points)} points")
         cols.append(("intensity", np.dtype("f4"), np.asarray(intensity)))
+    for name, values in (fields or {}).items():
+        values = np.asarray(values)
+        if values.shape != (len(points),) or values.dtype.kind not in "iuf":
+            raise ValueError(f"field {name!r} must be ({len(points)},) numbers, got {values.shape} {values.dtype}")
+        cols.append((name, np.dtype(values.dtype.str[1:]), values))
     return cols
 
 
@@ -209,13 +223,17 @@ def write_ply(
     colors: np.ndarray | None = None,
     *,
     binary: bool = True,
+    fields: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Write a PLY vertex cloud (binary little endian or ascii); float64 points are written as double."""
-    cols = _columns(points, intensity, path)
+    """Write a PLY vertex cloud (binary little endian or ascii); float64 points are written as double; ``fields``:
+    extra per-point properties by name (e.g. a time), in their own dtype."""
+    cols = _columns(points, intensity, path, fields)
     if colors is not None:
         c = _check_colors(colors, len(points))
         cols += [(n, np.dtype("u1"), c[:, k]) for k, n in enumerate(("red", "green", "blue"))]
     header = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0", f"element vertex {len(points)}"]
+    if bad := [f"{n} ({dt})" for n, dt, _ in cols if dt.str[1:] not in _PLY_NAMES]:
+        raise ValueError(f"PLY has no type for {', '.join(bad)}")
     header += [f"property {_PLY_NAMES[dt.str[1:]]} {n}" for n, dt, _ in cols] + ["end_header"]
     with open(path, "wb") as fh:
         fh.write(("\n".join(header) + "\n").encode("ascii"))
@@ -312,9 +330,11 @@ def write_pcd(
     colors: np.ndarray | None = None,
     *,
     binary: bool = True,
+    fields: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Write a PCD v0.7 cloud; colours are packed PCL-style into a uint32 ``rgb`` field."""
-    cols = _columns(points, intensity, path)
+    """Write a PCD v0.7 cloud; colours are packed PCL-style into a uint32 ``rgb`` field; ``fields``: extra per-point
+    fields by name (e.g. a time), in their own dtype."""
+    cols = _columns(points, intensity, path, fields)
     if colors is not None:
         c = _check_colors(colors, len(points)).astype(np.uint32)
         cols.append(("rgb", np.dtype("u4"), (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]))
@@ -363,18 +383,22 @@ def read_cloud(path: str | Path) -> Cloud:
     return Cloud(*read_bin(path))
 
 
-def read_scan(path: str | Path) -> Scan:
-    """Read a point file as a Scan (float32 points, intensity when the file has it).
+def read_scan(path: str | Path, stamp: float | None = None) -> Scan:
+    """Read a point file as a Scan (float32 points, intensity and per-point times when the file has them; the
+    times in seconds from ``stamp``, the scan's timestamp, when known: fact.io.point_times).
 
     Points at exactly (0, 0, 0), the marker some drivers write for a beam without a return, are left out:
     they are not measurements, and merged into a map they pile up along the trajectory.
     """
     cloud = read_cloud(path)
-    points, intensity = cloud.points, cloud.intensity
+    points, intensity, times = cloud.points, cloud.intensity, cloud.times
     hit = np.any(points != 0, axis=1)
     if not hit.all():
         points, intensity = points[hit], None if intensity is None else intensity[hit]
-    return Scan(np.ascontiguousarray(points, dtype=np.float32), intensity)
+        times = None if times is None else times[hit]
+    if times is not None:
+        times = point_times(times, stamp, path, cloud.time_field)
+    return Scan(np.ascontiguousarray(points, dtype=np.float32), intensity, times)
 
 
 def write_points(
@@ -384,14 +408,15 @@ def write_points(
     colors: np.ndarray | None = None,
     *,
     binary: bool = True,
+    fields: dict[str, np.ndarray] | None = None,
 ) -> None:
-    """Write points by extension (.bin, .pcd.bin, .ply, .pcd); colours need .ply or .pcd."""
+    """Write points by extension (.bin, .pcd.bin, .ply, .pcd); colours and extra ``fields`` need .ply or .pcd."""
     fmt = point_format(path)
     if fmt in ("ply", "pcd"):
-        (write_ply if fmt == "ply" else write_pcd)(path, points, intensity, colors, binary=binary)
+        (write_ply if fmt == "ply" else write_pcd)(path, points, intensity, colors, binary=binary, fields=fields)
         return
-    if colors is not None:
-        raise FactError("colours can only be written to .ply or .pcd", path)
+    if colors is not None or fields:
+        raise FactError("colours and extra fields can only be written to .ply or .pcd", path)
     check_points(np.asarray(points), path)
     if fmt == "nuscenes":
         write_nuscenes_bin(path, points, intensity)
@@ -403,10 +428,14 @@ _RECORD_BYTES = {"bin": 16, "nuscenes": 20}
 
 
 class LazyScans(ScanFiles):
-    """Scans read from files on access (any supported format), with a small cache."""
+    """Scans read from files on access (any supported format), with a small cache; ``stamps``: the scans'
+    timestamps (s), for their per-point times (read_scan)."""
 
-    def __init__(self, files: Sequence[str | Path], cache: int = 64):
-        super().__init__(files, read_scan, cache)
+    def __init__(self, files: Sequence[str | Path], cache: int = 64, stamps: Sequence[float] | None = None):
+        if stamps is not None and len(stamps) != len(files):
+            raise FactError(f"{len(stamps)} timestamps for {len(files)} scans")
+        at = {} if stamps is None else {Path(f): float(t) for f, t in zip(files, stamps, strict=True)}
+        super().__init__(files, lambda f: read_scan(f, at.get(f)), cache)
         for f in self.files:  # cheap checks now, so a bad folder fails at import, not mid-run
             if not f.is_file():
                 raise FactError("scan file not found", f)

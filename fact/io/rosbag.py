@@ -3,8 +3,9 @@
 The scan poses are T_world_body @ T_body_lidar, the body poses from a trajectory file (TUM: interpolated at the
 clouds' header stamps; KITTI: one per kept scan), from a nav_msgs/Odometry topic (interpolated likewise) or, with
 neither, from odometry over the scans. Speeds over ground (Scene.speeds) may come from a speeds file or from an
-Odometry/TwistStamped topic of a source independent of the poses (wheel odometry, CAN bus). The decoded clouds are
-held in memory: --first/--last/--step bound it.
+Odometry/TwistStamped topic of a source independent of the poses (wheel odometry, CAN bus). A cloud's time field
+(fact.io.point_times.TIME_FIELDS) gives its points' times, relative to the header stamp; ``deskew`` deskews them
+(fact.io.deskewing). The decoded clouds are held in memory: --first/--last/--step bound it.
 """
 
 from __future__ import annotations
@@ -19,8 +20,10 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.io.assemble import check_count, frame_indices, scene_from_scans
+from fact.io.deskewing import Deskew, as_deskew
 from fact.io.importers import Option, require
 from fact.io.kitti_poses import read_kitti_poses
+from fact.io.point_times import point_times, time_field
 from fact.io.scene import Odometry, Scan, Scene
 from fact.io.speeds import interpolate_speeds, read_speeds
 from fact.io.transform import read_transform
@@ -76,9 +79,9 @@ def _column(points: np.ndarray, name: str) -> np.ndarray:
     return (col if col.ndim == 1 else col[:, 0]).astype(np.float32)
 
 
-def decode_cloud(msg: Any, topic: str) -> Scan:
-    """A Scan (float32 x, y, z and intensity when a field has it) of a PointCloud2 message; NaN/inf and (0,0,0)
-    points dropped."""
+def decode_cloud(msg: Any, topic: str, path: Path | None = None) -> Scan:
+    """A Scan (float32 x, y, z, intensity and per-point times, relative to the header stamp, when fields have
+    them) of a PointCloud2 message; NaN/inf and (0,0,0) points dropped. ``path`` names the bag in an error."""
     names = {f.name for f in msg.fields}
     if not {"x", "y", "z"} <= names:
         raise FactError(f"PointCloud2 on {topic} has no x, y, z fields (fields: {', '.join(sorted(names))})")
@@ -96,7 +99,12 @@ def decode_cloud(msg: Any, topic: str) -> Scan:
     keep = np.isfinite(xyz).all(axis=1) & (xyz != 0).any(axis=1)
     name = next((n for n in INTENSITY_FIELDS if n in names), None)
     inten = None if name is None else np.nan_to_num(_column(pts, name)[keep], nan=0.0, posinf=0.0, neginf=0.0)
-    return Scan(np.ascontiguousarray(xyz[keep]), inten)
+    times = None
+    if (tname := time_field(names)) is not None:
+        col, stamp = pts[tname], stamp_s(msg)
+        raw = (col if col.ndim == 1 else col[:, 0])[keep]
+        times = point_times(raw, stamp, path, tname, f"PointCloud2 on {topic} (stamp {stamp:.6f} s): ")
+    return Scan(np.ascontiguousarray(xyz[keep]), inten, times)
 
 
 def stamp_s(msg: Any) -> float:
@@ -245,7 +253,7 @@ def read_bag(
             if k in out.sel:
                 with _unreadable(path):
                     msg = reader.deserialize(raw, con.msgtype)
-                out.scans.append(scan := decode_cloud(msg, topic))
+                out.scans.append(scan := decode_cloud(msg, topic, path))
                 if not len(scan.points):
                     raise FactError(f"cloud {k} on {topic} holds no valid points (skip it with --first/--last)", path)
                 out.stamps.append(stamp_s(msg))
@@ -319,14 +327,16 @@ def import_rosbag(
     odometry: Odometry | None = None,
     speeds: Path | None = None,
     speed_topic: str | None = None,
+    deskew: Deskew | None = None,
 ) -> Scene:
     """Scene of the PointCloud2 messages first..last (inclusive) by step of a bag, in bag order, held in memory.
 
     Scan poses are T_world_body @ ``extrinsic`` (T_body_lidar, default identity) with the body poses from
     ``poses`` or ``odom_topic``; with neither, ``odometry(scans, sensor)`` estimates the lidar poses. Speeds over
     ground from a ``speeds`` file (fact.io.speeds, on the cloud stamps' clock) or a ``speed_topic`` of
-    SPEED_TYPES (interpolated at the cloud stamps); that topic must not be ``odom_topic``."""
-    speed_topic = speed_topic or ""
+    SPEED_TYPES (interpolated at the cloud stamps); that topic must not be ``odom_topic``. ``deskew``
+    (fact.io.deskewing) deskews the clouds that have per-point times, at the cloud stamps."""
+    speed_topic, deskew = speed_topic or "", as_deskew(deskew)
     check_speed_source(speeds, speed_topic, odom_topic)
     path, model = bag_path(source), get_sensor(sensor)
     bag = read_bag(path, topic, odom_topic, lambda n: frame_indices(n, first, last, step), speed_topic)
@@ -346,7 +356,7 @@ def import_rosbag(
         meta["speeds"] = speed_source
     return scene_from_scans(bag.scans, model, poses=est, timestamps=np.asarray(bag.stamps, dtype=np.float64),
                             speeds=scan_v, odometry=odometry, name=path.stem if path.is_file() else path.name,
-                            meta=meta)  # fmt: skip
+                            meta=meta, deskew=deskew)  # fmt: skip
 
 
 # The importer interface (fact.io.importers).
@@ -372,6 +382,7 @@ OPTIONS = (
         "Odometry or TwistStamped topic of speeds independent of the poses "
         "(wheel odometry, CAN bus), interpolated at the cloud stamps",
     ),
+    Option("deskew", bool, False, "deskew clouds by their per-point times (time, t, timestamp or offset_time)"),
 )
 
 

@@ -110,6 +110,17 @@ class Scene:
         return epsilon(self.scans[edge.source].points, self.gt_relative(edge), edge.T if T_est is None else T_est)
 
 
+TimeSource = Literal["timestamps", "rate"]
+
+
+def scan_clock(timestamps: np.ndarray | None, sensor: SensorModel, n: int) -> tuple[np.ndarray, TimeSource] | None:
+    """The times (s) of n scans: their timestamps, else index / sensor.rate_hz; None when neither is known."""
+    if timestamps is not None:
+        return np.asarray(timestamps, np.float64), "timestamps"
+    rate = float(getattr(sensor, "rate_hz", 0.0) or 0.0)
+    return (np.arange(n) / rate, "rate") if np.isfinite(rate) and rate > 0 else None
+
+
 def check_speeds(speeds: np.ndarray, n: int) -> None:
     """Raise FactError unless ``speeds`` are n finite, non-negative m/s values."""
     v = np.asarray(speeds)

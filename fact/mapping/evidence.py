@@ -59,9 +59,8 @@ from scipy.sparse.csgraph import breadth_first_order
 
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, invert, relative, rotation_angle, se3_exp, se3_log
-from fact.io.scene import Edge, Scene
+from fact.io.scene import Edge, Scene, TimeSource, scan_clock
 
-TimeSource = Literal["timestamps", "rate"]
 Limit = Literal["speed", "acceleration", "yaw_rate", "lateral_acceleration", "measured_speed"]
 REFERENCE_EDGES = 3  # trusted odometry neighbours per side in the kinematic reference (median of up to 6)
 CYCLE_TOL_M = 0.10  # a consistent short cycle's residual: the I1/I2 class bound, below it an edge is good
@@ -157,10 +156,7 @@ class CycleEvidence:
 
 def scan_times(scene: Scene) -> tuple[np.ndarray, TimeSource] | None:
     """Scan times in seconds: the scene's timestamps, else index / sensor.rate_hz; None when neither is known."""
-    if scene.timestamps is not None:
-        return np.asarray(scene.timestamps, np.float64), "timestamps"
-    rate = float(getattr(scene.sensor, "rate_hz", 0.0) or 0.0)
-    return (np.arange(len(scene)) / rate, "rate") if np.isfinite(rate) and rate > 0 else None
+    return scan_clock(scene.timestamps, scene.sensor, len(scene))
 
 
 @dataclass
