@@ -189,6 +189,15 @@ def test_measured_speeds_catch_a_slide_between_keyframes_that_the_neighbours_can
     )
 
 
+def test_neighbours_past_a_run_of_flagged_edges_are_no_reference():
+    poses, t, v = accelerating(n=30, dt=0.4, s=lambda t: 5 * t + t**2, v=lambda t: 5 + 2 * t)  # 2 m/s^2
+    scene = scene_of(poses, t)
+    run = set(range(10, 18))  # flagged edges: the nearest trusted ones before lie 3.6 s back, 7 m/s slower
+    ev = kinematic_evidence(scene, exclude=run)
+    # the after side alone: its median edge is two steps on, twice the true 2 m/s^2 (the documented one-sided case)
+    assert not ev[18].implausible and ev[18].acceleration == pytest.approx(1.6 / 0.4)
+
+
 def test_noisy_measured_speeds_raise_no_false_alarm():
     poses, t, v = accelerating(n=200)
     scene = scene_of(poses, t)

@@ -11,6 +11,7 @@ rates of the REFERENCE_EDGES nearest other odometry edges on each side in time; 
 up to two bad neighbours: one bad edge stands out of a run of good ones and its neighbours stay clean, two
 consecutive bad edges are both caught. Longer runs can spill on to their neighbours, and so can two bad edges
 within three of the sequence's ends, where the reference is one-sided (a real acceleration reads up to 2x).
+Neighbours more than REFERENCE_WINDOW_S away (past a run of flagged edges) are no reference.
 An edge is implausible when its speed, acceleration, rotation rate or lateral acceleration (speed x rotation
 rate) exceeds VehicleLimits; the speed and acceleration limits are widened by what a good registration's
 error does (odometry_noise_m / dt, / dt^2).
@@ -63,6 +64,7 @@ from fact.io.scene import Edge, Scene, TimeSource, scan_clock
 
 Limit = Literal["speed", "acceleration", "yaw_rate", "lateral_acceleration", "measured_speed"]
 REFERENCE_EDGES = 3  # trusted odometry neighbours per side in the kinematic reference (median of up to 6)
+REFERENCE_WINDOW_S = 2.0  # within this of the edge: over longer a car's velocity changes beyond the widening
 CYCLE_TOL_M = 0.10  # a consistent short cycle's residual: the I1/I2 class bound, below it an edge is good
 CYCLE_DRIFT = 0.005  # plus 0.5 % of the path length, a good lidar odometry's drift (KITTI leaders 0.5-1 %)
 CYCLE_TOL_RAD = 0.01
@@ -251,7 +253,8 @@ def kinematic_evidence(
     off = {s.k: r for s in steps if (r := _off_measured_speed(s, lim)) is not None}
     skip = {*exclude, *(k for k, r in off.items() if r > 1.0)}  # off the measured speed: no one's reference
     for i, s in enumerate(steps):
-        ref = [m.rate for m in _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES)]
+        near = [m for m in _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES) if abs(m.mid - s.mid) <= REFERENCE_WINDOW_S]
+        ref = [m.rate for m in near]
         acc = float(np.linalg.norm(s.rate[3:] - np.median(ref, axis=0)[3:])) / s.dt if ref else None
         speed, yaw = float(np.linalg.norm(s.M[:3, 3])) / s.dt, float(np.linalg.norm(s.rate[:3]))
         ratios: dict[Limit, float] = {
