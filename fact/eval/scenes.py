@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
+from fact.eval.calibration import expected_calibration_error
 from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS
 from fact.io.scene import load_scene
@@ -24,7 +25,8 @@ def edge_metrics(rows: list[dict]) -> dict:
     true, pred, weak = col("true_class"), col("predicted_class"), col("weakly_constrained").astype(bool)
     m = pcr_metrics(true, pred, np.array([sum(r["probabilities"][BAD_CLASS:]) for r in rows]))
     bad = true >= BAD_CLASS
-    return {**m, "n_bad_weakly_constrained": int((bad & weak).sum()),
+    return {**m, "ece": expected_calibration_error(col("probabilities"), true),
+            "n_bad_weakly_constrained": int((bad & weak).sum()),
             "missed_weakly_constrained": int((bad & weak & (pred < BAD_CLASS)).sum())}  # fmt: skip
 
 
@@ -58,4 +60,10 @@ def summary_line(m: dict, what: str) -> str:
     f = {k: "-" if v is None else f"{v:.3f}" for k, v in m.items() if not isinstance(v, list)}
     return (f"{m['n']} {what}: accuracy {f['accuracy']}, within one {f['within_one']}, eps>=0.25 recall "
             f"{f['bad_recall']} precision {f['bad_precision']}, recall at precision>=0.9 "
-            f"{f.get('recall_at_precision_0.9', '-')}")  # fmt: skip
+            f"{f.get('recall_at_precision_0.9', '-')}, ECE {f.get('ece', '-')}")  # fmt: skip
+
+
+def calibration_rows(report: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The probabilities (n, C) and true classes (n,) of a report's scored edges."""
+    rows = [r for sc in report["scenes"].values() for r in sc["edges"]]
+    return np.array([r["probabilities"] for r in rows]), np.array([r["true_class"] for r in rows])

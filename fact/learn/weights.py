@@ -70,6 +70,18 @@ def with_prior(probs: np.ndarray, prior: np.ndarray | None) -> np.ndarray:
     return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
 
 
+def with_temperature(probs: np.ndarray, temperature: float | None) -> np.ndarray:
+    """Probabilities with their logs divided by ``temperature`` and renormalised (fact.eval.calibration chooses
+    it on validation data; it never changes the predicted class). None or 1 leaves ``probs`` as they are."""
+    if temperature is None or temperature == 1.0:
+        return probs
+    if not np.isfinite(temperature) or temperature <= 0:
+        raise FactError(f"a temperature must be a positive number (got {temperature})")
+    logp = np.log(np.clip(np.asarray(probs, np.float64), 1e-12, 1.0)) / temperature
+    q = np.exp(logp - logp.max(-1, keepdims=True))
+    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
+
+
 def _plain(x: Any) -> Any:
     """x with paths, tuples, numpy values turned into plain str, lists and numbers (weights_only safe)."""
     if isinstance(x, dict):
@@ -123,6 +135,9 @@ def validate_meta(d: dict, *, feature_names: list[str] | None = None, source: st
     expected = feature_names if feature_names is not None else expected_feature_names()
     if expected is not None and names != list(expected):
         raise fail(f"trained on features {names}, but this version computes {list(expected)}")
+    t = d.get("temperature")
+    if t is not None and (isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t <= 0):
+        raise fail(f"temperature must be a positive number (got {t!r})")
     prior = d.get("class_prior")
     if prior is not None:
         p = np.asarray(prior, np.float64)

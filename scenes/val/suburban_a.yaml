@@ -1,0 +1,16 @@
+# Validation drive for choosing the shipped model's temperature (fact calibrate): errors of every class
+# about a random axis and direction, as scenes/eval/errors (no registration), on seeds no evaluation uses.
+name: val-suburban-a
+seed: 73
+sensor: hdl32
+world:
+  style: suburban
+  seed: 73
+  length_m: 400
+drive:
+  speed_mps: 8
+  n_scans: 50
+  scan_every: 6
+registration:
+  method: perturbed
+  loop_radius_m: 0
