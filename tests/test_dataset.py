@@ -106,6 +106,36 @@ def test_world_presets_and_lidar_variation_in_the_recipes():
     assert scene_recipe(BuildConfig(sensors=("os128",), styles=("facade",)), 0).sensor == "os128"
 
 
+def test_sweep_realism_draws_the_three_sweep_modes_and_actors_and_changes_nothing_else():
+    from fact.learn.dataset import scene_recipe
+
+    plain, real = (
+        BuildConfig(styles=("urban", "suburban")),
+        BuildConfig(styles=("urban", "suburban"), sweep_realism=True),
+    )
+    modes = set()
+    for k in range(12):
+        a, b = scene_recipe(plain, k), scene_recipe(real, k)
+        same = b.model_copy(update={"lidar": {}, "actors": a.actors, "registration": a.registration})
+        assert same == a  # the scene's other choices are a plain build's
+        moving, deskew = b.effects().sweep_motion, b.registration.deskew
+        modes.add("instant" if not moving else "deskewed" if deskew else "raw")
+        assert 0 <= b.actors.vehicles_per_km <= 30 and 0 <= b.actors.pedestrians_per_km <= 80
+        assert a.actors.vehicles_per_km == 0 and not a.effects().sweep_motion
+    assert modes == {"instant", "raw", "deskewed"}
+
+
+def test_a_build_with_raw_deskewed_sweeps_and_actors(tmp_path):
+    from fact.learn.dataset import scene_recipe
+
+    cfg = BuildConfig(n_scenes=2, scans_per_scene=3, gaps=(1,), styles=("urban",), sensors=("hdl32",),
+                      n_samples=128, workers=1, sweep_realism=True, seed=1)  # fmt: skip
+    modes = [(scene_recipe(cfg, k).effects().sweep_motion, scene_recipe(cfg, k).registration.deskew) for k in range(2)]
+    assert modes == [(True, True), (True, False)]  # this seed's two scenes: deskewed, then raw
+    hist = build_dataset(cfg, tmp_path / "shards", progress=False)
+    assert sum(hist["total"]) == 8  # 2 scenes x 2 pairs x 2 kinds
+
+
 def test_resuming_with_other_scene_options_is_refused(tmp_path):
     from fact.learn.dataset import check_resume
 

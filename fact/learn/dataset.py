@@ -77,11 +77,17 @@ class BuildConfig:
     )
     max_points: int | None = None  # points kept per cloud (fact.features.pair.align_pair); None: all
     lidar_variation: bool = False  # per scene: range noise 1-3.5 cm, a per-beam range bias, more dropped returns
+    sweep_realism: bool = False  # per scene: instantaneous, raw or deskewed sweeps (a third each) and actors
     workers: int = 2
 
     def feature_settings(self) -> dict:
         s = {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
         return s if self.max_points is None else {**s, "max_points": self.max_points}  # older builds' hash kept
+
+
+SWEEP_MODES = ("instant", "raw", "deskewed")  # sweep_realism: one revolution at once, raw as KITTI's, deskewed
+ACTOR_VEHICLES_PER_KM = (0.0, 30.0)
+ACTOR_PEDESTRIANS_PER_KM = (0.0, 80.0)
 
 
 def scene_recipe(cfg: BuildConfig, k: int):
@@ -111,6 +117,12 @@ def scene_recipe(cfg: BuildConfig, k: int):
         recipe["lidar"] = {"range_noise_m": float(rng.uniform(0.01, 0.035)),
                            "beam_range_bias_m": float(rng.uniform(0.0, 0.02)),
                            "random_drop": float(rng.uniform(0.03, 0.15))}  # fmt: skip
+    if cfg.sweep_realism:  # drawn last, likewise
+        mode = SWEEP_MODES[int(rng.integers(len(SWEEP_MODES)))]
+        recipe["lidar"] = {**recipe.get("lidar", {}), "sweep_motion": mode != "instant"}
+        recipe["registration"]["deskew"] = mode == "deskewed"
+        recipe["actors"] = {"vehicles_per_km": float(rng.uniform(*ACTOR_VEHICLES_PER_KM)),
+                            "pedestrians_per_km": float(rng.uniform(*ACTOR_PEDESTRIANS_PER_KM))}  # fmt: skip
     return Recipe.model_validate(recipe)
 
 
@@ -161,10 +173,11 @@ def _item(args: tuple) -> Sample | None:
     return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
 
 
-def _odometry(scans, sensor, method: str, start: np.ndarray) -> np.ndarray:
+def _odometry(scans, sensor, method: str, start: np.ndarray, times: np.ndarray | None = None) -> np.ndarray:
+    """The chained odometry's poses; with ``times``, scans with per-point times are deskewed as it goes."""
     from fact.mapping.odometry import estimate_odometry
 
-    return estimate_odometry(scans, sensor, method, start_pose=start, progress=False)[0]
+    return estimate_odometry(scans, sensor, method, start_pose=start, progress=False, times=times)[0]
 
 
 def item_seed(key: str, seed: int) -> int:
@@ -196,7 +209,7 @@ def scene_items(cfg: BuildConfig, scene_id: str, n_scans: int) -> list[tuple]:
 
 # Build options that decide what the k-th scene is: a resumed build must keep them (more scenes, gaps or
 # perturbed items per pair extend a build; the feature settings are checked by the shards' config hash).
-SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m", "lidar_variation")
+SCENE_OPTIONS = ("seed", "styles", "sensors", "scans_per_scene", "spacing_m", "lidar_variation", "sweep_realism")
 
 
 def check_resume(cfg: BuildConfig, out: str | Path) -> None:
@@ -219,6 +232,7 @@ def check_resume(cfg: BuildConfig, out: str | Path) -> None:
 def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> dict:
     """Build (or resume) a shard folder; returns the class histogram of everything written so far."""
     from fact.features.local import FEATURE_NAMES
+    from fact.mapping.odometry import deskew_scans
     from fact.sensors import get_sensor
     from fact.sim.simulate import simulate_scans
 
@@ -235,11 +249,15 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
                 continue
             scene = simulate_scans(rec, progress=False)
             sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
-            odo = None
-            if cfg.task == "pcr":
+            deskew = rec.registration.deskew and rec.effects().sweep_motion
+            odo, scans = None, list(scene.scans)
+            if cfg.task == "pcr" or deskew:
+                times = scene.timestamps if deskew else None
                 with _pool(1, ctx) as ex:
-                    odo = ex.submit(_odometry, list(scene.scans), sensor, method, scene.gt_poses[0]).result()
-            state = dict(cfg=cfg, scans=list(scene.scans), gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
+                    odo = ex.submit(_odometry, scans, sensor, method, scene.gt_poses[0], times).result()
+            if deskew:  # raw sweeps deskewed by the estimated motion, as a mapping pipeline hands them on
+                scans = deskew_scans(scans, odo, scene.timestamps)
+            state = dict(cfg=cfg, scans=scans, gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
                          odometry=odo, method=method)  # fmt: skip
             with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state,)) as ex:
                 bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
