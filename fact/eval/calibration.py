@@ -21,6 +21,11 @@ ECE_BINS = 15
 T_BOUNDS = (0.05, 20.0)
 
 
+def rows_probabilities(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """The probabilities (n, C) and true classes (n,) of scored rows (predictions.json edges, probe pairs)."""
+    return np.array([r["probabilities"] for r in rows]), np.array([r["true_class"] for r in rows])
+
+
 def _checked(probs: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     p, y = np.asarray(probs, np.float64), np.asarray(labels)
     if p.ndim != 2 or len(p) != len(y) or len(p) == 0:

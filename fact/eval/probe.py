@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from fact.errors import FactError
-from fact.eval.calibration import expected_calibration_error
+from fact.eval.calibration import expected_calibration_error, rows_probabilities
 from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
 from fact.predict import Predictor, summarise
@@ -59,5 +59,5 @@ def probe_pair(
     return {"model": predictor.name, "model_id": predictor.model_id, "sensor": sensor.name, "seed": seed,
             "per_class": per_class, "at_transform": {"predicted_class": ref.predicted_class,
             "expected_error_m": ref.expected_error_m, "probabilities": ref.probabilities},
-            "metrics": {**pcr_metrics(true, pred, p_bad), "ece": expected_calibration_error(
-                np.array([r["probabilities"] for r in rows]), true)}, "pairs": rows}  # fmt: skip
+            "metrics": {**pcr_metrics(true, pred, p_bad), "ece": expected_calibration_error(*rows_probabilities(rows))},
+            "pairs": rows}  # fmt: skip

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.eval.calibration import expected_calibration_error
+from fact.eval.calibration import expected_calibration_error, rows_probabilities
 from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS
 from fact.io.scene import load_scene
@@ -25,7 +25,7 @@ def edge_metrics(rows: list[dict]) -> dict:
     true, pred, weak = col("true_class"), col("predicted_class"), col("weakly_constrained").astype(bool)
     m = pcr_metrics(true, pred, np.array([sum(r["probabilities"][BAD_CLASS:]) for r in rows]))
     bad = true >= BAD_CLASS
-    return {**m, "ece": expected_calibration_error(col("probabilities"), true),
+    return {**m, "ece": expected_calibration_error(*rows_probabilities(rows)),
             "n_bad_weakly_constrained": int((bad & weak).sum()),
             "missed_weakly_constrained": int((bad & weak & (pred < BAD_CLASS)).sum())}  # fmt: skip
 
@@ -65,5 +65,4 @@ def summary_line(m: dict, what: str) -> str:
 
 def calibration_rows(report: dict) -> tuple[np.ndarray, np.ndarray]:
     """The probabilities (n, C) and true classes (n,) of a report's scored edges."""
-    rows = [r for sc in report["scenes"].values() for r in sc["edges"]]
-    return np.array([r["probabilities"] for r in rows]), np.array([r["true_class"] for r in rows])
+    return rows_probabilities([r for sc in report["scenes"].values() for r in sc["edges"]])

@@ -35,7 +35,7 @@ def as_deskew(deskew: Deskew | bool | None) -> Deskew | None:
     return deskew
 
 
-def scan_times(sensor: SensorModel, n: int, timestamps: np.ndarray | None = None) -> np.ndarray:
+def deskew_times(sensor: SensorModel, n: int, timestamps: np.ndarray | None = None) -> np.ndarray:
     """The scans' times (s) for the motion (fact.io.scene.scan_clock); they must increase."""
     if (clock := scan_clock(timestamps, sensor, n)) is None:
         raise FactError(f"deskewing needs the scan times: no timestamps, and sensor {sensor.name} has no rate")
@@ -80,7 +80,7 @@ def deskew_import(
     odometry: Odometry | None,
 ) -> tuple[Sequence[Scan], np.ndarray, list[Edge] | None]:
     """The scans deskewed (see the module notes), their poses, and the odometry's edges when it ran (else None)."""
-    times = scan_times(sensor, len(scans), timestamps)
+    times = deskew_times(sensor, len(scans), timestamps)
     if not any(s.times is not None for s in scans):
         raise FactError(NO_TIMES)
     edges = None

@@ -253,8 +253,8 @@ def kinematic_evidence(
     off = {s.k: r for s in steps if (r := _off_measured_speed(s, lim)) is not None}
     skip = {*exclude, *(k for k, r in off.items() if r > 1.0)}  # off the measured speed: no one's reference
     for i, s in enumerate(steps):
-        near = [m for m in _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES) if abs(m.mid - s.mid) <= REFERENCE_WINDOW_S]
-        ref = [m.rate for m in near]
+        sides = _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES)
+        ref = [m.rate for m in sides if abs(m.mid - s.mid) <= REFERENCE_WINDOW_S]
         acc = float(np.linalg.norm(s.rate[3:] - np.median(ref, axis=0)[3:])) / s.dt if ref else None
         speed, yaw = float(np.linalg.norm(s.M[:3, 3])) / s.dt, float(np.linalg.norm(s.rate[:3]))
         ratios: dict[Limit, float] = {

@@ -15,11 +15,10 @@ from collections.abc import Sequence
 import numpy as np
 from tqdm import tqdm
 
-from fact.errors import FactError
 from fact.geometry import from_xyz_rpy, relative
+from fact.io.deskewing import deskew_times
 from fact.io.scene import Edge, Scan, Scene
 from fact.mapping.degeneracy import translation_constraint
-from fact.mapping.evidence import scan_times
 from fact.mapping.odometry import deskew_scans, estimate_odometry, odometry_edges_from
 from fact.mapping.place import MAX_DISTANCE, PlaceMatch, place_matches, scan_contexts, shift_distance
 from fact.mapping.posegraph import loop_candidates, register_loops
@@ -99,9 +98,7 @@ def register_scene(
     """
     times = None
     if deskew and any(s.times is not None for s in scene.scans):
-        if (found := scan_times(scene)) is None:
-            raise FactError("deskewing needs the scan times (timestamps, or the sensor's rate)")
-        times = found[0]
+        times = deskew_times(scene.sensor, len(scene), scene.timestamps)
     poses, results = estimate_odometry(scene.scans, scene.sensor, method, start_pose=scene.poses[0], times=times,
                                        progress=progress)  # fmt: skip
     if times is not None:

@@ -56,8 +56,7 @@ def place_actors(
 ) -> list[Actor]:
     """Actors spread uniformly along the world's path at the given densities, where the street has a lane or
     a sidewalk for them."""
-    length = world.path_length_m
-    s_path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(world.path, axis=0), axis=1))])
+    length, s_path = world.path_length_m, world.path_s
     out: list[Actor] = []
     for kind, density in (("vehicle", vehicles_per_km), ("pedestrian", pedestrians_per_km)):
         for s0 in rng.uniform(0.0, length, rng.poisson(density * length / 1000.0)):
@@ -74,7 +73,7 @@ def actors_mesh(world: World, actors: list[Actor], t: float) -> tuple[trimesh.Tr
     """The actors at time t as one mesh of boxes and its per-face reflectivity; None without actors."""
     if not actors:
         return None
-    s_path = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(world.path, axis=0), axis=1))])
+    s_path = world.path_s
     tangent = np.gradient(world.path, axis=0)
     tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-9)
     boxes, refl = [], []

@@ -141,8 +141,7 @@ def drive_states(
         raise FactError(f"speed_mps must be > 0 and every >= 1 (got {speed_mps}, {every})")
     n_frames = (n_scans - 1) * every + 1 if n_scans is not None else int(duration_s * sensor.rate_hz) + 1
     rng = np.random.default_rng([seed, 11])
-    seg = np.linalg.norm(np.diff(world.path, axis=0), axis=1)
-    s_path = np.concatenate([[0.0], np.cumsum(seg)])
+    s_path = world.path_s
     if start_m > s_path[-1] - LOOKAHEAD_M:
         raise FactError(f"start_m {start_m} is beyond the path end ({s_path[-1]:.0f} m)")
     s0 = np.arange(0.0, s_path[-1], STEP_M)  # the whole path: the car's line does not depend on start_m

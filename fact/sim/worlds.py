@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import asdict, dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -81,9 +82,14 @@ class World:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         return self.path_style[cKDTree(self.path).query(xy)[1]]
 
+    @cached_property
+    def path_s(self) -> np.ndarray:
+        """(M,) arc length (m) along the drive path at each sample."""
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.path, axis=0), axis=1))])
+
     @property
     def path_length_m(self) -> float:
-        return float(np.linalg.norm(np.diff(self.path, axis=0), axis=1).sum())
+        return float(self.path_s[-1])
 
     @property
     def n_triangles(self) -> int:
