@@ -67,3 +67,56 @@ def test_a_model_written_with_a_temperature_predicts_at_it(tmp_path):
     assert np.allclose(p2, with_temperature(p0, 2.0), atol=1e-5) and np.array_equal(p2.argmax(1), p0.argmax(1))
     with pytest.raises(FactError, match="temperature"):
         write_with("pcr", tmp_path / "bad.pt", temperature=-1.0)
+
+
+def test_recalibration_undoes_a_shift_of_the_classes():
+    # A model that calls every pair one class too high (the real-scan shift): matrix scaling fitted on half the
+    # rows puts the other half back in their classes; a temperature could not (it never changes the class).
+    from fact.eval.calibration import fit_recalibration
+    from fact.learn.weights import with_recalibration
+
+    rng = np.random.default_rng(2)
+    labels = rng.integers(0, 4, 2000)
+    logits = rng.normal(0, 0.5, (2000, 5))
+    logits[np.arange(2000), labels + 1] += 3.0
+    probs = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    assert (probs.argmax(1) == labels).mean() < 0.05
+    fit = fit_recalibration(probs[:1000], labels[:1000])
+    fixed = with_recalibration(probs[1000:], fit)
+    assert (fixed.argmax(1) == labels[1000:]).mean() > 0.95
+    assert expected_calibration_error(fixed, labels[1000:]) < 0.05
+    identity = {"weight": np.eye(5).tolist(), "bias": [0.0] * 5}
+    assert np.allclose(with_recalibration(probs, identity), probs, atol=1e-6)
+
+
+def test_a_calibrated_predictor_keeps_a_near_identity_recalibration():
+    from fact.eval.calibration import fit_recalibration
+    from fact.learn.weights import with_recalibration
+
+    rng = np.random.default_rng(3)
+    logits = rng.normal(0, 2, (5000, 5))
+    probs = np.exp(logits) / np.exp(logits).sum(1, keepdims=True)
+    labels = np.array([rng.choice(5, p=p) for p in probs])
+    fit = fit_recalibration(probs, labels)
+    assert np.abs(np.array(fit["weight"]) - np.eye(5)).max() < 0.1
+    assert np.abs(with_recalibration(probs, fit) - probs).mean() < 0.01
+
+
+def test_a_model_written_with_a_recalibration_predicts_through_it(tmp_path):
+    from fact.learn.infer import class_probabilities
+    from fact.learn.weights import load_model, with_recalibration, write_with
+
+    base = load_model("pcr")
+    rng = np.random.default_rng(0)
+    n = base.config.npoints
+    coords = rng.normal(0, 5, (3, 2 * n, 3)).astype(np.float32)
+    feats = rng.normal(0, 1, (3, 2 * n, base.config.in_features)).astype(np.float32)
+    shift = {"weight": np.roll(np.eye(5), 1, axis=1).tolist(), "bias": [0.0] * 5}  # logit k := log p_(k+1)
+    moved = load_model(write_with("pcr", tmp_path / "r.pt", recalibration=shift))
+    p0, p1 = class_probabilities(base, coords, feats), class_probabilities(moved, coords, feats)
+    assert np.allclose(p1, with_recalibration(p0, shift), atol=1e-5)
+    assert np.allclose(p1, np.roll(p0, -1, axis=1), atol=1e-5)
+    for bad in ({"weight": np.eye(4).tolist(), "bias": [0.0] * 5}, {"weight": np.eye(5).tolist()},
+                {"weight": np.full((5, 5), np.nan).tolist(), "bias": [0.0] * 5}):  # fmt: skip
+        with pytest.raises(FactError, match="recalibration"):
+            write_with("pcr", tmp_path / "bad.pt", recalibration=bad)

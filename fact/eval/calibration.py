@@ -12,13 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+from scipy.optimize import minimize, minimize_scalar
 
 from fact.errors import FactError
-from fact.learn.weights import with_temperature
+from fact.learn.weights import LOG_FLOOR, with_recalibration, with_temperature
 
 ECE_BINS = 15
 T_BOUNDS = (0.05, 20.0)
+RECALIBRATION_REG = 0.003  # the penalty on (W - I, b): measured on the real probes' rows (fit on half, score the rest)
 
 
 def rows_probabilities(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
@@ -66,6 +67,29 @@ def fit_temperature(probs: np.ndarray, labels: np.ndarray) -> float:
 
     lo, hi = np.log(T_BOUNDS)
     return float(np.exp(minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4}).x))
+
+
+def fit_recalibration(probs: np.ndarray, labels: np.ndarray, reg: float = RECALIBRATION_REG) -> dict:
+    """Matrix scaling (fact.learn.weights.with_recalibration): the W, b that minimise the negative log likelihood
+    of ``labels`` plus ``reg`` x (|W - I|^2 + |b|^2), so that few samples leave the map near the identity.
+    Unlike a temperature it may change the predicted class: it undoes a shift of the classes on a new sensor."""
+    p, y = _checked(probs, labels)
+    n, C = p.shape
+    X, Y, eye = np.log(np.clip(p, LOG_FLOOR, 1.0)), np.eye(C)[y], np.eye(C)
+
+    def loss(theta: np.ndarray) -> tuple[float, np.ndarray]:
+        W, b = theta[: C * C].reshape(C, C), theta[C * C :]
+        z = X @ W.T + b
+        z -= z.max(1, keepdims=True)
+        logq = z - np.log(np.exp(z).sum(1, keepdims=True))
+        G = (np.exp(logq) - Y) / n
+        value = -logq[np.arange(n), y].mean() + reg * (((W - eye) ** 2).sum() + (b**2).sum())
+        return value, np.r_[(G.T @ X + 2 * reg * (W - eye)).ravel(), G.sum(0) + 2 * reg * b]
+
+    theta = minimize(loss, np.r_[eye.ravel(), np.zeros(C)], jac=True, method="L-BFGS-B").x
+    fit = {"weight": theta[: C * C].reshape(C, C).tolist(), "bias": theta[C * C :].tolist()}
+    with_recalibration(p[:1], fit)  # a fit that cannot be applied is a bug here, not in a later prediction
+    return fit
 
 
 def reliability_png(probs: np.ndarray, labels: np.ndarray, path: str | Path, title: str = "") -> Path:

@@ -3,7 +3,9 @@
 A mapping team that has a well registered pair of its own scans (checked by hand, or from a survey) learns how
 far to trust FACT on that sensor and place: the pair is scored at its transform, then with perturbations drawn
 as the errors evaluation set draws them (a class drawn in turn, an epsilon uniform in it, a random rotation
-axis and translation direction), and the predictions are scored against the injected epsilon.
+axis and translation direction), and the predictions are scored against the injected epsilon. Beside them,
+the classical baseline on the same pairs (fact.eval.classical: the mean entropy gain, its thresholds
+cross-validated over two folds): what the learned model must beat on the user's scans.
 """
 
 from __future__ import annotations
@@ -13,8 +15,10 @@ from tqdm import tqdm
 
 from fact.errors import FactError
 from fact.eval.calibration import expected_calibration_error, rows_probabilities
+from fact.eval.classical import cross_validated, entropy_gain
 from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
+from fact.learn.metrics import class_figures
 from fact.predict import Predictor, summarise
 from fact.sensors import SensorModel
 
@@ -48,16 +52,20 @@ def probe_pair(
     for k in tqdm(draws, desc="probe", unit="pair", disable=not progress):
         T_est = T @ perturbation_for_epsilon(src, eps_in_class(k, rng), rng)
         eps = epsilon(src, T, T_est)
-        p = summarise(predictor.score_pair(target, source, T_est, sensor)[0], 0, 1, "probe")
+        probs, f = predictor.score_pair(target, source, T_est, sensor)
+        p = summarise(probs, 0, 1, "probe")
         rows.append({"epsilon_m": eps, "true_class": int(pcr_class(eps)), "predicted_class": p.predicted_class,
                      "expected_error_m": p.expected_error_m, "probabilities": p.probabilities,
-                     "T_target_source": T_est.tolist()})  # fmt: skip
+                     "entropy_gain": entropy_gain(f.features), "T_target_source": T_est.tolist()})  # fmt: skip
     true = np.array([r["true_class"] for r in rows])
     pred = np.array([r["predicted_class"] for r in rows])
     p_bad = np.array([sum(r["probabilities"][BAD_CLASS:]) for r in rows])
     ref = summarise(at_T, 0, 1, "reference")
+    classical = cross_validated(np.array([r["entropy_gain"] for r in rows]), true, N_CLASSES, folds=2, seed=seed)
+    baseline = {k: v for k, v in class_figures(true, classical, N_CLASSES).items() if k != "score"}
     return {"model": predictor.name, "model_id": predictor.model_id, "sensor": sensor.name, "seed": seed,
             "per_class": per_class, "at_transform": {"predicted_class": ref.predicted_class,
             "expected_error_m": ref.expected_error_m, "probabilities": ref.probabilities},
             "metrics": {**pcr_metrics(true, pred, p_bad), "ece": expected_calibration_error(*rows_probabilities(rows))},
+            "classical": baseline,
             "pairs": rows}  # fmt: skip

@@ -33,12 +33,11 @@ from tqdm import tqdm
 from fact.errors import FactError
 from fact.geometry import (
     SYNTHETIC_LEVELS,
-    eps_in_class,
     epsilon,
     pcr_class,
-    perturbation_for_epsilon,
     relative,
     synthetic_perturbation,
+    training_perturbation,
 )
 from fact.learn.shards import Sample, ShardMeta, ShardWriter, config_hash, read_meta
 from fact.sensors import SENSORS
@@ -47,7 +46,6 @@ from fact.sim.worlds import STYLES
 DEFAULT_SENSORS = ("hdl32", "hdl64")  # the sensors of a build that names none
 BUILD_SENSORS = tuple(SENSORS)  # any preset (also os128, the Ouster OS1-128)
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
-SLIDE_SHARE = 0.5  # share of perturbations that slide along the direction of travel
 # Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.
 WORLD_PRESETS = {
     "alley": ("urban", {"road_half_width_m": 3.0, "lane_offset_m": 0.8, "sidewalk_m": 1.2, "block_m": (25.0, 45.0),
@@ -156,10 +154,7 @@ def _item(args: tuple) -> Sample | None:
             T_est = register(crop_range(src, sensor), crop_range(tgt, sensor), T_est, _SCENE["method"],
                              **ODOMETRY_DEFAULTS.get(_SCENE["method"], {})).T  # fmt: skip
     elif source == "perturbed":
-        slide = T_true[:3, :3].T @ T_true[:3, 3] if rng.uniform() < SLIDE_SHARE else None
-        if slide is not None and np.linalg.norm(slide) < 0.1:
-            slide = None  # no travel to slide along
-        T_est = T_true @ perturbation_for_epsilon(src, eps_in_class(int(rng.integers(5)), rng), rng, slide)
+        T_est = training_perturbation(T_true, src, rng)
     else:
         level = int(rng.integers(len(SYNTHETIC_LEVELS)))
         T_est = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)

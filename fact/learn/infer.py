@@ -8,7 +8,7 @@ import torch
 from fact.features.pairstats import pair_statistics
 from fact.learn.model import denormals_flushed
 from fact.learn.trees import combine
-from fact.learn.weights import LoadedModel, with_prior, with_temperature
+from fact.learn.weights import LoadedModel, with_prior, with_recalibration, with_temperature
 
 TTA_DRAWS = 4  # random point subsets averaged when the network takes fewer points than extracted
 
@@ -35,9 +35,11 @@ def network_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.
 def class_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
     """(n, n_classes) the model's verdict: the network pooled with its statistics trees where it has them
     (fact.learn.trees.combine), under its class prior (with_prior), at its temperature (meta "temperature",
-    with_temperature: chosen on validation data). Every prediction goes through here."""
+    with_temperature: chosen on validation data), through its recalibration where it was adapted to a sensor
+    (meta "recalibration", with_recalibration). Every prediction goes through here."""
     probs = network_probabilities(loaded, coords, features, seed)
     if loaded.trees is not None:
         stats = loaded.trees.log_probabilities(pair_statistics(features))
         probs = combine(probs, stats, loaded.trees.weight).astype(np.float32)
-    return with_temperature(with_prior(probs, loaded.class_prior), loaded.meta.get("temperature"))
+    probs = with_temperature(with_prior(probs, loaded.class_prior), loaded.meta.get("temperature"))
+    return with_recalibration(probs, loaded.meta.get("recalibration"))

@@ -82,6 +82,21 @@ def with_temperature(probs: np.ndarray, temperature: float | None) -> np.ndarray
     return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
 
 
+LOG_FLOOR = 1e-8  # probabilities below it count as it when their logs are taken
+
+
+def with_recalibration(probs: np.ndarray, recalibration: dict | None) -> np.ndarray:
+    """Probabilities through a fitted affine map of their logs, softmax(W log p + b) (matrix scaling; meta
+    "recalibration" = {"weight": C x C, "bias": C}, fitted by fact.eval.calibration.fit_recalibration on scans
+    of the user's own sensor, fact.learn.adapt). None leaves ``probs`` as they are."""
+    if recalibration is None:
+        return probs
+    W, b = np.asarray(recalibration["weight"], np.float64), np.asarray(recalibration["bias"], np.float64)
+    z = np.log(np.clip(np.asarray(probs, np.float64), LOG_FLOOR, 1.0)) @ W.T + b
+    q = np.exp(z - z.max(-1, keepdims=True))
+    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
+
+
 def _plain(x: Any) -> Any:
     """x with paths, tuples, numpy values turned into plain str, lists and numbers (weights_only safe)."""
     if isinstance(x, dict):
@@ -138,6 +153,13 @@ def validate_meta(d: dict, *, feature_names: list[str] | None = None, source: st
     t = d.get("temperature")
     if t is not None and (isinstance(t, bool) or not isinstance(t, int | float) or not math.isfinite(t) or t <= 0):
         raise fail(f"temperature must be a positive number (got {t!r})")
+    r = d.get("recalibration")
+    if r is not None:
+        C = config.n_classes
+        ok = isinstance(r, dict) and set(r) == {"weight", "bias"}
+        W, b = (np.asarray(r["weight"], np.float64), np.asarray(r["bias"], np.float64)) if ok else (None, None)
+        if not ok or W.shape != (C, C) or b.shape != (C,) or not (np.isfinite(W).all() and np.isfinite(b).all()):
+            raise fail(f"recalibration must be {{weight: {C} x {C}, bias: {C}}} of finite numbers")
     prior = d.get("class_prior")
     if prior is not None:
         p = np.asarray(prior, np.float64)

@@ -1,0 +1,76 @@
+"""Self-supervised adaptation: injected errors around anchors, and `fact adapt` end to end on a simulated sensor
+the shipped model has not seen."""
+
+import numpy as np
+import pytest
+import torch
+
+from fact.errors import FactError
+from fact.geometry import N_CLASSES, pcr_class
+from fact.learn.adapt import AdaptSettings, adapt_scene, injected_edges
+from fact.mapping.anchors import AnchorCheck
+from tests.simdrive import urban_drive
+
+
+def test_injected_errors_fall_in_their_classes_around_each_anchor():
+    scene = urban_drive("inject", seed=5, n_scans=3)
+    edges, eps = injected_edges(scene, scene.edges, per_class=3, seed=0)
+    assert len(edges) == len(scene.edges) * (1 + 3 * N_CLASSES)
+    per_anchor = np.asarray(pcr_class(eps)).reshape(len(scene.edges), -1)
+    expected = [0] + [k for k in range(N_CLASSES) for _ in range(3)]  # the anchor itself, then each class
+    assert (per_anchor == expected).all()
+    assert [e.kind for e in edges[:2]] == ["anchor", "injected"]
+
+
+def test_settings_and_too_few_anchors_are_refused(monkeypatch):
+    with pytest.raises(FactError, match="method"):
+        AdaptSettings(method="guess")
+    with pytest.raises(FactError, match="positive"):
+        AdaptSettings(per_class=0)
+    scene = urban_drive("few", seed=6, n_scans=3)
+    from fact.mapping import anchors
+
+    refused = [AnchorCheck(e, 0.2, False, False, failed="converges", reason="moves it") for e in scene.edges]
+    monkeypatch.setattr(anchors, "check_anchors", lambda scene, progress: refused)
+    with pytest.raises(FactError, match="0 of 2 edges qualify as anchors"):
+        adapt_scene(scene, "unused.pt")
+
+
+@pytest.mark.slow
+def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
+    # An HDL-32E unit with noisier, per-beam biased ranges: its scans look rougher than the training data's.
+    from fact.io.scene import odometry_edges
+    from fact.learn.adapt import adaptation_samples
+    from fact.learn.weights import load_model
+    from fact.predict import Predictor
+    from fact.sim.recipe import Recipe
+    from fact.sim.simulate import simulate_scans
+
+    def drive(name: str, seed: int):
+        rec = Recipe.model_validate({
+            "name": name, "seed": seed, "sensor": "hdl32", "world": {"style": "urban", "seed": seed, "length_m": 200},
+            "drive": {"speed_mps": 8, "n_scans": 10, "scan_every": 4}, "registration": {"loop_radius_m": 0},
+            "lidar": {"range_noise_m": 0.03, "beam_range_bias_m": 0.02},
+        })  # fmt: skip
+        s = simulate_scans(rec, progress=False)
+        s.edges = odometry_edges(s.gt_poses)  # the user's registration, here exact
+        return s
+
+    out = tmp_path / "adapted.pt"
+    report = adapt_scene(drive("user", 21), out, "pcr", AdaptSettings(max_anchors=9, per_class=2, epochs=3),
+                         progress=False)  # fmt: skip
+    d = torch.load(out, map_location="cpu", weights_only=True)
+    assert d["adaptation"]["chosen"] == report["chosen"] and len(d["adaptation"]["anchors"]) == 9
+    adapted = load_model(out)
+    # scored on another drive of the same unit (errors injected around its exact edges): better than the start
+    other = drive("other", 22)
+    samples = adaptation_samples(other, other.edges, Predictor("pcr"), AdaptSettings(per_class=2, seed=1), False)
+    figures = {}
+    for name, model in (("start", "pcr"), ("adapted", adapted)):
+        p = Predictor(model).probabilities(samples.coords, samples.features)
+        nll = -np.log(np.clip(p[np.arange(len(p)), samples.labels], 1e-12, 1)).mean()
+        figures[name] = ((p.argmax(1) == samples.labels).mean(), nll)
+    print(report["checked"], figures)
+    assert report["chosen"] != "start"
+    assert figures["adapted"][1] < figures["start"][1]
+    assert figures["adapted"][0] >= figures["start"][0]
