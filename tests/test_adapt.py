@@ -74,3 +74,22 @@ def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
     assert report["chosen"] != "start"
     assert figures["adapted"][1] < figures["start"][1]
     assert figures["adapted"][0] >= figures["start"][0]
+
+
+def test_one_trusted_pair_checks_a_third_of_each_class(monkeypatch):
+    from types import SimpleNamespace
+
+    from fact.learn import adapt
+
+    scene = urban_drive("one", seed=7, n_scans=2)
+
+    def fake_features(scene, predictor, edges, workers):
+        for _ in edges:
+            yield SimpleNamespace(coords=np.zeros((2048, 3)), features=np.zeros((2048, 8)))
+
+    monkeypatch.setattr(adapt, "parallel_edge_features", fake_features)
+    predictor = SimpleNamespace(loaded=SimpleNamespace(meta={}))
+    s = adapt.adaptation_samples(scene, scene.edges, predictor, AdaptSettings(per_class=6), progress=False)
+    assert len(s) == 1 + 6 * N_CLASSES and s.adapting[0]
+    checking = s.labels[~s.adapting]
+    assert sorted(checking.tolist()) == [k for k in range(N_CLASSES) for _ in range(2)]

@@ -18,6 +18,7 @@ same from one pair the user trusts (its draws split instead of anchors).
 
 from __future__ import annotations
 
+import os
 import tempfile
 from dataclasses import asdict, dataclass, replace
 from datetime import date
@@ -118,7 +119,7 @@ def adaptation_samples(
     if len(anchors) > 1:
         adapting = group % 3 != 2
     else:  # one trusted pair: every third draw of each class checks
-        adapting = np.r_[True, np.arange(N_CLASSES * settings.per_class) // N_CLASSES % 3 != 2]
+        adapting = np.r_[True, np.arange(N_CLASSES * settings.per_class) % settings.per_class % 3 != 2]
     labels = np.asarray(pcr_class(eps), np.int64)
     s = Samples(coords[ok], feats[ok], eps[ok], labels[ok], group[ok], adapting[ok])
     if s.adapting.all() or not s.adapting.any():
@@ -131,6 +132,14 @@ def _figures(probs: np.ndarray, labels: np.ndarray) -> dict:
     nll = float(-np.log(np.clip(probs[np.arange(len(labels)), labels], 1e-12, 1.0)).mean())
     return {**{k: f[k] for k in ("n", "accuracy", "mean_class_accuracy", "within_one", "score")}, "nll": nll,
             "ece": expected_calibration_error(probs, labels)}  # fmt: skip
+
+
+def _probabilities(predictor: Predictor, s: Samples, mask: np.ndarray, batch: int = 16) -> np.ndarray:
+    """The model's class probabilities of the samples in ``mask``, a batch at a time."""
+    idx = np.flatnonzero(mask)
+    parts = [predictor.probabilities(s.coords[idx[a : a + batch]], s.features[idx[a : a + batch]])
+             for a in range(0, len(idx), batch)]  # fmt: skip
+    return np.concatenate(parts) if parts else np.zeros((0, N_CLASSES), np.float32)
 
 
 def _without_recalibration(loaded: LoadedModel) -> LoadedModel:
@@ -156,6 +165,7 @@ def _fine_tune(start: str | Path, loaded: LoadedModel, s: Samples, settings: Ada
     config = load_config(
         data=[work / "shards"], out=work / "train", model="paper", model_overrides=cfg, epochs=settings.epochs,
         lr=settings.lr, lr_step=max(settings.epochs, 1), seed=settings.seed, balance="weights",
+        threads=min(os.cpu_count() or 1, 4),  # a Predictor leaves torch at one thread
         train_scenes=["adapt"], val_scenes=["check"], init_from=resolve_weights(start),
         distill_from=resolve_weights(start), distill_weight=settings.distill_weight, progress=progress,
     )  # fmt: skip
@@ -174,15 +184,14 @@ def adapt_model(
 ) -> dict:
     """Measure the candidates on the checking samples, write the best to ``out``; returns the report."""
     loaded = _without_recalibration(load_model(start))
-    base = Predictor(loaded, threads=None)
-    probs = base.probabilities(samples.coords, samples.features)
     a, c = samples.adapting, ~samples.adapting
+    probs = _probabilities(Predictor(loaded, threads=None), samples, np.ones(len(samples), bool))
     checked = {"start": _figures(probs[c], samples.labels[c])}
     recal = None
     if settings.method in ("auto", "recalibrate"):
         recal = fit_recalibration(probs[a], samples.labels[a])
         p = Predictor(replace(loaded, meta={**loaded.meta, "recalibration": recal}), threads=None)
-        checked["recalibrate"] = _figures(p.probabilities(samples.coords[c], samples.features[c]), samples.labels[c])
+        checked["recalibrate"] = _figures(_probabilities(p, samples, c), samples.labels[c])
     state = None
     if settings.method in ("auto", "fine-tune"):
         with tempfile.TemporaryDirectory(prefix="fact-adapt-") as work:
@@ -190,7 +199,7 @@ def adapt_model(
         net = load_model(start)
         net.model.load_state_dict(state)
         p = Predictor(_without_recalibration(net), threads=None)
-        checked["fine-tune"] = _figures(p.probabilities(samples.coords[c], samples.features[c]), samples.labels[c])
+        checked["fine-tune"] = _figures(_probabilities(p, samples, c), samples.labels[c])
     allowed = [k for k in CANDIDATES if k in checked and (settings.method == "auto" or k in ("start", settings.method))]
     best = max(allowed, key=lambda k: (round(checked[k]["score"], 6), -checked[k]["nll"]))
     entries: dict = {"adaptation": {**provenance, "settings": asdict(settings), "date": date.today().isoformat(),
