@@ -206,16 +206,14 @@ def perturbation_for_epsilon(
 SLIDE_SHARE = 0.5  # share of training perturbations that slide along the direction of travel
 
 
-def training_perturbation(
-    T_true: np.ndarray, points: np.ndarray, rng: np.random.Generator, k: int | None = None
-) -> np.ndarray:
-    """An estimate off T_true by an epsilon drawn inside class k (None: a class drawn uniformly), as the training
-    data draws its errors: half of them slide along the direction of travel (the translation of T_true, in the
-    source frame), the rest about a random axis and direction. ``points`` are the source scan's."""
+def training_perturbation(T_true: np.ndarray, points: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """An estimate off T_true by an epsilon drawn inside a class drawn uniformly, as the training data draws its
+    errors: half of them slide along the direction of travel (the translation of T_true, in the source frame),
+    the rest about a random axis and direction. ``points`` are the source scan's."""
     slide = T_true[:3, :3].T @ T_true[:3, 3] if rng.uniform() < SLIDE_SHARE else None
     if slide is not None and np.linalg.norm(slide) < 0.1:
         slide = None  # no travel to slide along
-    k = int(rng.integers(len(CLASS_BOUNDS_M) + 1)) if k is None else k
+    k = int(rng.integers(len(CLASS_BOUNDS_M) + 1))
     return T_true @ perturbation_for_epsilon(points, eps_in_class(k, rng), rng, slide)
 
 

@@ -1,8 +1,9 @@
 """Self-supervised adaptation of a model to the user's own sensor and places, with no ground truth.
 
 `fact adapt SCENE --out MODEL`: anchor pairs the scene vouches for (fact.mapping.anchors) are taken as error-free;
-around each, errors of every class are injected as the training data draws them
-(fact.geometry.training_perturbation) and featurised as the model extracts features. The anchors are split
+around each, errors of every class are injected by the paper's scheme (an epsilon drawn inside the class, a
+random rotation axis and translation direction; no slides along the travel, which the training data adds for
+weakly constrained scans and anchors never are) and featurised as the model extracts features. The anchors are split
 into an adapting two thirds and a checking third (interleaved along the scene). Three candidates are scored
 on the checking third by the training selection score (0.7 exact + 0.3 mean-class accuracy; ties by the
 negative log likelihood):
@@ -30,7 +31,7 @@ import torch
 
 from fact.errors import FactError
 from fact.eval.calibration import expected_calibration_error, fit_recalibration
-from fact.geometry import N_CLASSES, epsilon, pcr_class, training_perturbation
+from fact.geometry import N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
 from fact.io.scene import Edge, Scene
 from fact.learn.metrics import class_figures
 from fact.learn.shards import Sample, ShardMeta, ShardWriter
@@ -83,7 +84,8 @@ def _returns(points: np.ndarray) -> np.ndarray:
 
 
 def injected_edges(scene: Scene, anchors: list[Edge], per_class: int, seed: int) -> tuple[list[Edge], np.ndarray]:
-    """Around each anchor: the anchor itself and ``per_class`` errors of every class; the edges and their epsilon."""
+    """Around each anchor: the anchor itself and ``per_class`` errors of every class (random axis and direction,
+    as fact probe draws them); the edges and their epsilon."""
     rng = np.random.default_rng(seed)
     edges, eps = [], []
     for a in anchors:
@@ -91,7 +93,7 @@ def injected_edges(scene: Scene, anchors: list[Edge], per_class: int, seed: int)
         edges.append(Edge(a.target, a.source, a.T, "anchor"))
         eps.append(0.0)
         for k in [k for k in range(N_CLASSES) for _ in range(per_class)]:
-            T = training_perturbation(a.T, src, rng, k)
+            T = a.T @ perturbation_for_epsilon(src, eps_in_class(k, rng), rng)
             edges.append(Edge(a.target, a.source, T, "injected"))
             eps.append(epsilon(src, a.T, T))
     return edges, np.array(eps)
