@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 import torch
 
+from fact.adapt import AdaptSettings, adapt_scene, injected_edges
 from fact.errors import FactError
 from fact.geometry import N_CLASSES, pcr_class
-from fact.learn.adapt import AdaptSettings, adapt_scene, injected_edges
 from fact.mapping.anchors import AnchorCheck
 from tests.simdrive import urban_drive
 
@@ -39,8 +39,8 @@ def test_settings_and_too_few_anchors_are_refused(monkeypatch):
 @pytest.mark.slow
 def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
     # An HDL-32E unit with noisier, per-beam biased ranges: its scans look rougher than the training data's.
+    from fact.adapt import adaptation_samples
     from fact.io.scene import odometry_edges
-    from fact.learn.adapt import adaptation_samples
     from fact.learn.weights import load_model
     from fact.predict import Predictor
     from fact.sim.recipe import Recipe
@@ -79,7 +79,7 @@ def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
 def test_one_trusted_pair_checks_a_third_of_each_class(monkeypatch):
     from types import SimpleNamespace
 
-    from fact.learn import adapt
+    from fact import adapt
 
     scene = urban_drive("one", seed=7, n_scans=2)
 

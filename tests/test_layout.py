@@ -24,6 +24,7 @@ STAGES = (
     ("fact.learn",),
     ("fact.predict", "fact.repair", "fact.triage"),
     ("fact.eval",),
+    ("fact.adapt",),
     ("fact.cli",),
 )
 # factviz: the review model (state, journal, report, demo) never imports the drawing layer.

@@ -88,7 +88,7 @@ LOG_FLOOR = 1e-8  # probabilities below it count as it when their logs are taken
 def with_recalibration(probs: np.ndarray, recalibration: dict | None) -> np.ndarray:
     """Probabilities through a fitted affine map of their logs, softmax(W log p + b) (matrix scaling; meta
     "recalibration" = {"weight": C x C, "bias": C}, fitted by fact.eval.calibration.fit_recalibration on scans
-    of the user's own sensor, fact.learn.adapt). None leaves ``probs`` as they are."""
+    of the user's own sensor, fact.adapt). None leaves ``probs`` as they are."""
     if recalibration is None:
         return probs
     W, b = np.asarray(recalibration["weight"], np.float64), np.asarray(recalibration["bias"], np.float64)

@@ -1,6 +1,6 @@
 """Anchor pairs: edges of a registered scene that the scene itself vouches for, with no ground truth.
 
-Self-supervised adaptation (fact.learn.adapt) treats an anchor's transform as error-free and injects errors
+Self-supervised adaptation (fact.adapt) treats an anchor's transform as error-free and injects errors
 around it, so an anchor must be right to well within the first class bound (3 cm). An edge is an anchor when
 every check it can take passes:
 - **converges**: GICP re-registration from the edge's transform (fact.mapping.registration.reregister) moves
