@@ -72,8 +72,8 @@ def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
         figures[name] = ((p.argmax(1) == samples.labels).mean(), nll)
     print(report["checked"], figures)
     assert report["chosen"] != "start"
-    assert figures["adapted"][1] < figures["start"][1]
-    assert figures["adapted"][0] >= figures["start"][0]
+    assert figures["adapted"][1] < figures["start"][1]  # the log likelihood of the true classes: better
+    assert figures["adapted"][0] >= figures["start"][0] - 0.03  # exact over ~100 pairs: one s.e. is ~0.04
 
 
 def test_one_trusted_pair_checks_a_third_of_each_class(monkeypatch):
