@@ -53,15 +53,20 @@ def test_bad_inputs_and_the_diagram(tmp_path):
     assert out.is_file() and out.stat().st_size > 1000
 
 
+def _network_inputs(loaded, n_pairs: int = 3):
+    """Random coords and features of the size the model's network takes (two clouds of its points each)."""
+    rng = np.random.default_rng(0)
+    n = loaded.config.npoints
+    coords = rng.normal(0, 5, (n_pairs, 2 * n, 3)).astype(np.float32)
+    return coords, rng.normal(0, 1, (n_pairs, 2 * n, loaded.config.in_features)).astype(np.float32)
+
+
 def test_a_model_written_with_a_temperature_predicts_at_it(tmp_path):
     from fact.learn.infer import class_probabilities
     from fact.learn.weights import load_model, write_with
 
     base = load_model("pcr")
-    rng = np.random.default_rng(0)
-    n = base.config.npoints
-    coords = rng.normal(0, 5, (3, 2 * n, 3)).astype(np.float32)
-    feats = rng.normal(0, 1, (3, 2 * n, base.config.in_features)).astype(np.float32)
+    coords, feats = _network_inputs(base)
     hot = load_model(write_with("pcr", tmp_path / "t.pt", temperature=2.0))
     p0, p2 = class_probabilities(base, coords, feats), class_probabilities(hot, coords, feats)
     assert np.allclose(p2, with_temperature(p0, 2.0), atol=1e-5) and np.array_equal(p2.argmax(1), p0.argmax(1))
@@ -107,10 +112,7 @@ def test_a_model_written_with_a_recalibration_predicts_through_it(tmp_path):
     from fact.learn.weights import load_model, with_recalibration, write_with
 
     base = load_model("pcr")
-    rng = np.random.default_rng(0)
-    n = base.config.npoints
-    coords = rng.normal(0, 5, (3, 2 * n, 3)).astype(np.float32)
-    feats = rng.normal(0, 1, (3, 2 * n, base.config.in_features)).astype(np.float32)
+    coords, feats = _network_inputs(base)
     shift = {"weight": np.roll(np.eye(5), 1, axis=1).tolist(), "bias": [0.0] * 5}  # logit k := log p_(k+1)
     moved = load_model(write_with("pcr", tmp_path / "r.pt", recalibration=shift))
     p0, p1 = class_probabilities(base, coords, feats), class_probabilities(moved, coords, feats)
