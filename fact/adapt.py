@@ -31,11 +31,12 @@ import torch
 
 from fact.errors import FactError
 from fact.eval.calibration import expected_calibration_error, fit_recalibration
-from fact.geometry import N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
+from fact.geometry import N_CLASSES, pcr_class
 from fact.io.scene import Edge, Scene
 from fact.learn.metrics import class_figures
 from fact.learn.shards import Sample, ShardMeta, ShardWriter
 from fact.learn.weights import LoadedModel, load_model, resolve_weights, write_with
+from fact.mapping.injected import errors_around, scan_returns
 from fact.predict import Predictor, parallel_edge_features
 
 Method = Literal["auto", "recalibrate", "fine-tune"]
@@ -77,25 +78,17 @@ class Samples:
         return len(self.labels)
 
 
-def _returns(points: np.ndarray) -> np.ndarray:
-    """A scan's returns (points at the sensor origin, no-return markers, left out): what epsilon is over."""
-    p = np.asarray(points, np.float64)[:, :3]
-    return p[np.linalg.norm(p, axis=1) > 0]
-
-
 def injected_edges(scene: Scene, anchors: list[Edge], per_class: int, seed: int) -> tuple[list[Edge], np.ndarray]:
-    """Around each anchor: the anchor itself and ``per_class`` errors of every class (random axis and direction,
-    as fact probe draws them); the edges and their epsilon."""
+    """Around each anchor: the anchor itself and ``per_class`` errors of every class (as fact probe draws them,
+    fact.mapping.injected.errors_around); the edges and their epsilon."""
     rng = np.random.default_rng(seed)
     edges, eps = [], []
     for a in anchors:
-        src = _returns(scene.scans[a.source].points)
         edges.append(Edge(a.target, a.source, a.T, "anchor"))
         eps.append(0.0)
-        for k in [k for k in range(N_CLASSES) for _ in range(per_class)]:
-            T = a.T @ perturbation_for_epsilon(src, eps_in_class(k, rng), rng)
+        for T, e in errors_around(a.T, scan_returns(scene.scans[a.source].points), per_class, rng):
             edges.append(Edge(a.target, a.source, T, "injected"))
-            eps.append(epsilon(src, a.T, T))
+            eps.append(e)
     return edges, np.array(eps)
 
 

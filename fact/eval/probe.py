@@ -17,8 +17,9 @@ from fact.errors import FactError
 from fact.eval.calibration import expected_calibration_error, rows_probabilities
 from fact.eval.classical import cross_validated, entropy_gain
 from fact.eval.metrics import pcr_metrics
-from fact.geometry import BAD_CLASS, N_CLASSES, eps_in_class, epsilon, pcr_class, perturbation_for_epsilon
+from fact.geometry import BAD_CLASS, N_CLASSES, pcr_class
 from fact.learn.metrics import class_figures
+from fact.mapping.injected import errors_around, scan_returns
 from fact.predict import Predictor, summarise
 from fact.sensors import SensorModel
 
@@ -41,17 +42,13 @@ def probe_pair(
     """
     if per_class < 1:
         raise FactError(f"per_class must be positive, got {per_class}")
-    src = np.asarray(source, np.float64)[:, :3]
-    src = src[np.linalg.norm(src, axis=1) > 0]
+    src = scan_returns(source)
     if len(src) == 0:
         raise FactError("the source scan has no returns")
     rng = np.random.default_rng(seed)
     at_T, _ = predictor.score_pair(target, source, T, sensor)
     rows = []
-    draws = [k for k in range(N_CLASSES) for _ in range(per_class)]
-    for k in tqdm(draws, desc="probe", unit="pair", disable=not progress):
-        T_est = T @ perturbation_for_epsilon(src, eps_in_class(k, rng), rng)
-        eps = epsilon(src, T, T_est)
+    for T_est, eps in tqdm(errors_around(T, src, per_class, rng), desc="probe", unit="pair", disable=not progress):
         probs, f = predictor.score_pair(target, source, T_est, sensor)
         p = summarise(probs, 0, 1, "probe")
         rows.append({"epsilon_m": eps, "true_class": int(pcr_class(eps)), "predicted_class": p.predicted_class,

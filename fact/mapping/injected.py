@@ -1,11 +1,12 @@
-"""Evaluation graphs with injected errors: every edge the ground truth off by an error of a drawn class."""
+"""Injected errors: every edge of an evaluation graph the ground truth off by an error of a drawn class, and
+errors of every class around one trusted transform (fact probe, fact adapt)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import N_CLASSES, eps_in_class, perturbation_for_epsilon, relative
+from fact.geometry import N_CLASSES, eps_in_class, epsilon, perturbation_for_epsilon, relative
 from fact.io.scene import Edge, Scene
 from fact.mapping.posegraph import loop_candidates, rechain
 
@@ -36,3 +37,22 @@ def perturbed_graph(
     scene.poses, scene.edges = rechain(gt, edges), edges
     scene.validate()
     return scene
+
+
+def scan_returns(points: np.ndarray) -> np.ndarray:
+    """A scan's returns (points at the sensor origin, no-return markers some drivers write, left out): what
+    epsilon is measured over."""
+    p = np.asarray(points, np.float64)[:, :3]
+    return p[np.linalg.norm(p, axis=1) > 0]
+
+
+def errors_around(
+    T: np.ndarray, returns: np.ndarray, per_class: int, rng: np.random.Generator
+) -> list[tuple[np.ndarray, float]]:
+    """``per_class`` estimates of every class off the trusted T (class by class; an epsilon drawn inside the class,
+    a random rotation axis and translation direction), each with its epsilon over the source's ``returns``."""
+    out = []
+    for k in [k for k in range(N_CLASSES) for _ in range(per_class)]:
+        T_est = T @ perturbation_for_epsilon(returns, eps_in_class(k, rng), rng)
+        out.append((T_est, epsilon(returns, T, T_est)))
+    return out
