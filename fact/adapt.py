@@ -4,7 +4,10 @@
 around each, errors of every class are injected by the paper's scheme (an epsilon drawn inside the class, a
 random rotation axis and translation direction; no slides along the travel, which the training data adds for
 weakly constrained scans and anchors never are) and featurised as the model extracts features. The anchors are split
-into an adapting two thirds and a checking third (interleaved along the scene). Three candidates are scored
+into an adapting two thirds and a checking third: the last third along the scene, less any anchor that shares a
+scan with an adapting one, so that the check sees places and clouds the adaptation did not (an interleaved
+split, whose checking pairs share scans with adapting ones, let a fine-tune that overfitted one drive pass its
+check). Three candidates are scored
 on the checking third by the training selection score (0.7 exact + 0.3 mean-class accuracy; ties by the
 negative log likelihood):
 - ``start``: the starting model unchanged;
@@ -41,6 +44,7 @@ from fact.predict import Predictor, parallel_edge_features
 
 Method = Literal["auto", "recalibrate", "fine-tune"]
 CANDIDATES = ("start", "recalibrate", "fine-tune")
+ROLES = {0: "adapts", 1: "checks", -1: "left out"}  # of an anchor (checking_anchors)
 
 
 @dataclass(frozen=True)
@@ -92,15 +96,30 @@ def injected_edges(scene: Scene, anchors: list[Edge], per_class: int, seed: int)
     return edges, np.array(eps)
 
 
+def checking_anchors(anchors: list[Edge]) -> np.ndarray:
+    """Per anchor (in the order given, along the scene): 0 adapts, 1 checks, -1 is left out. The last third
+    checks, less those sharing a scan with an adapting anchor (left out, unless that leaves none to check)."""
+    n = len(anchors)
+    role = np.where(np.arange(n) >= n - max(1, n // 3), 1, 0)
+    adapting_scans = {k for a, r in zip(anchors, role) if r == 0 for k in (a.target, a.source)}
+    shared = np.array([a.target in adapting_scans or a.source in adapting_scans for a in anchors])
+    if ((role == 1) & ~shared).any():
+        role[(role == 1) & shared] = -1
+    return role
+
+
 def adaptation_samples(
     scene: Scene, anchors: list[Edge], predictor: Predictor, settings: AdaptSettings, progress: bool = True
 ) -> Samples:
-    """Featurised injected errors around the anchors; every third anchor (by order) checks, the rest adapt.
-    With a single anchor its draws alternate instead."""
+    """Featurised injected errors around the anchors, split by checking_anchors. With a single anchor a third
+    of each class's draws check instead."""
     from tqdm import tqdm
 
     if not anchors:
         raise FactError("no anchor pairs to adapt on")
+    role = checking_anchors(anchors) if len(anchors) > 1 else np.zeros(1, int)
+    anchors = [a for a, r in zip(anchors, role) if r >= 0]
+    role = role[role >= 0]
     edges, eps = injected_edges(scene, anchors, settings.per_class, settings.seed)
     per_anchor = 1 + N_CLASSES * settings.per_class
     group = np.repeat(np.arange(len(anchors)), per_anchor)
@@ -112,7 +131,7 @@ def adaptation_samples(
         if f is not None:
             coords[k], feats[k], ok[k] = f.coords, f.features, True
     if len(anchors) > 1:
-        adapting = group % 3 != 2
+        adapting = role[group] == 0
     else:  # one trusted pair: every third draw of each class checks
         adapting = np.r_[True, np.arange(N_CLASSES * settings.per_class) % settings.per_class % 3 != 2]
     labels = np.asarray(pcr_class(eps), np.int64)
@@ -229,9 +248,10 @@ def adapt_scene(scene: Scene, out: str | Path, start: str | Path = "pcr", settin
     for c in checks:
         if c.failed:
             refused[c.failed] = refused.get(c.failed, 0) + 1
+    roles = checking_anchors(anchors)
     provenance = {"scene": scene.name, "sensor": scene.sensor.name, "n_edges": len(checks),
                   "n_qualified": sum(c.ok for c in checks), "refused": refused,
-                  "anchors": [c.to_json() for c in chosen]}  # fmt: skip
+                  "anchors": [{**c.to_json(), "role": ROLES[r]} for c, r in zip(chosen, roles)]}  # fmt: skip
     return adapt_model(start, samples, settings, out, provenance, progress=progress)
 
 

@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from fact.adapt import AdaptSettings, adapt_scene, injected_edges
+from fact.adapt import AdaptSettings, adapt_scene, checking_anchors, injected_edges
 from fact.errors import FactError
 from fact.geometry import N_CLASSES, pcr_class
+from fact.io.scene import Edge
 from fact.mapping.anchors import AnchorCheck
 from tests.simdrive import urban_drive
 
@@ -20,6 +21,15 @@ def test_injected_errors_fall_in_their_classes_around_each_anchor():
     expected = [0] + [k for k in range(N_CLASSES) for _ in range(3)]  # the anchor itself, then each class
     assert (per_anchor == expected).all()
     assert [e.kind for e in edges[:2]] == ["anchor", "injected"]
+
+
+def test_the_last_third_checks_and_shares_no_scan_with_the_adapting_anchors():
+    chain = [Edge(i, i + 1, np.eye(4)) for i in range(9)]
+    # (6, 7) shares scan 6 with the adapting (5, 6): left out, so the check sees clouds the adaptation did not
+    assert checking_anchors(chain).tolist() == [0] * 6 + [-1, 1, 1]
+    # too few to keep them apart: the shared one checks rather than none
+    assert checking_anchors(chain[:3]).tolist() == [0, 0, 1]
+    assert checking_anchors(chain[:2]).tolist() == [0, 1]
 
 
 def test_settings_and_too_few_anchors_are_refused(monkeypatch):
@@ -61,6 +71,7 @@ def test_fact_adapt_end_to_end_on_a_sensor_the_model_has_not_seen(tmp_path):
                          progress=False)  # fmt: skip
     d = torch.load(out, map_location="cpu", weights_only=True)
     assert d["adaptation"]["chosen"] == report["chosen"] and len(d["adaptation"]["anchors"]) == 9
+    assert {a["role"] for a in d["adaptation"]["anchors"]} <= {"adapts", "checks", "left out"}
     adapted = load_model(out)
     # scored on another drive of the same unit (errors injected around its exact edges): better than the start
     other = drive("other", 22)
