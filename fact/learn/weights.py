@@ -70,6 +70,16 @@ def with_prior(probs: np.ndarray, prior: np.ndarray | None) -> np.ndarray:
     return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
 
 
+LOG_FLOOR = 1e-8  # probabilities below it count as it when their logs are taken
+
+
+def _softmax_of_logs(probs: np.ndarray, weight: np.ndarray, bias: np.ndarray | float) -> np.ndarray:
+    """softmax(weight log p + bias), row by row, in the dtype of ``probs``."""
+    z = np.log(np.clip(np.asarray(probs, np.float64), LOG_FLOOR, 1.0)) @ np.asarray(weight, np.float64).T + bias
+    q = np.exp(z - z.max(-1, keepdims=True))
+    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
+
+
 def with_temperature(probs: np.ndarray, temperature: float | None) -> np.ndarray:
     """Probabilities with their logs divided by ``temperature`` and renormalised (fact.eval.calibration chooses
     it on validation data; it never changes the predicted class). None or 1 leaves ``probs`` as they are."""
@@ -77,12 +87,7 @@ def with_temperature(probs: np.ndarray, temperature: float | None) -> np.ndarray
         return probs
     if not np.isfinite(temperature) or temperature <= 0:
         raise FactError(f"a temperature must be a positive number (got {temperature})")
-    logp = np.log(np.clip(np.asarray(probs, np.float64), 1e-12, 1.0)) / temperature
-    q = np.exp(logp - logp.max(-1, keepdims=True))
-    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
-
-
-LOG_FLOOR = 1e-8  # probabilities below it count as it when their logs are taken
+    return _softmax_of_logs(probs, np.eye(np.shape(probs)[-1]) / temperature, 0.0)
 
 
 def with_recalibration(probs: np.ndarray, recalibration: dict | None) -> np.ndarray:
@@ -91,10 +96,7 @@ def with_recalibration(probs: np.ndarray, recalibration: dict | None) -> np.ndar
     of the user's own sensor, fact.adapt). None leaves ``probs`` as they are."""
     if recalibration is None:
         return probs
-    W, b = np.asarray(recalibration["weight"], np.float64), np.asarray(recalibration["bias"], np.float64)
-    z = np.log(np.clip(np.asarray(probs, np.float64), LOG_FLOOR, 1.0)) @ W.T + b
-    q = np.exp(z - z.max(-1, keepdims=True))
-    return (q / q.sum(-1, keepdims=True)).astype(np.asarray(probs).dtype)
+    return _softmax_of_logs(probs, recalibration["weight"], np.asarray(recalibration["bias"], np.float64))
 
 
 def _plain(x: Any) -> Any:
