@@ -14,6 +14,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import from_quat, to_quat
+from fact.io.numbers import finite_floats
 
 # Index permutation between rotation-first and translation-first 6-vectors (its own inverse).
 _SWAP = np.array([3, 4, 5, 0, 1, 2])
@@ -54,16 +55,6 @@ def write_g2o(path: str | Path, graph: G2OGraph) -> None:
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def _floats(fields: list[str], path: Path, n: int) -> np.ndarray:
-    try:
-        vals = np.array([float(f) for f in fields])
-    except ValueError:
-        raise FactError("expected numbers", path, n) from None
-    if not np.all(np.isfinite(vals)):
-        raise FactError("values must be finite", path, n)
-    return vals
-
-
 def read_g2o(path: str | Path) -> G2OGraph:
     """Read VERTEX_SE3:QUAT / EDGE_SE3:QUAT lines; other tags are an error, FIX lines are ignored."""
     path = Path(path)
@@ -79,12 +70,12 @@ def read_g2o(path: str | Path) -> G2OGraph:
         if tag == "VERTEX_SE3:QUAT":
             if len(fields) != 9:
                 raise FactError(f"VERTEX_SE3:QUAT needs 8 values, found {len(fields) - 1}", path, n)
-            v = _floats(fields[2:], path, n)
+            v = finite_floats(fields[2:], path, n)
             vertices[int(fields[1])] = from_quat(v[:3], v[3:7] / np.linalg.norm(v[3:7]))
         elif tag == "EDGE_SE3:QUAT":
             if len(fields) != 31:
                 raise FactError(f"EDGE_SE3:QUAT needs 30 values, found {len(fields) - 1}", path, n)
-            v = _floats(fields[3:], path, n)
+            v = finite_floats(fields[3:], path, n)
             T = from_quat(v[:3], v[3:7] / np.linalg.norm(v[3:7]))
             info_g2o = np.zeros((6, 6))
             info_g2o[_IU] = v[7:]

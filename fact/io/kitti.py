@@ -18,9 +18,9 @@ import numpy as np
 from fact.errors import FactError
 from fact.io.assemble import check_count, frame_indices, graph_edges, scene_from_files
 from fact.io.deskewing import Deskew
-from fact.io.g2o import _floats
 from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
+from fact.io.numbers import finite_floats
 from fact.io.pointbin import write_bin
 from fact.io.scene import Odometry, Scene, atomic_dir
 from fact.io.speeds import read_speeds
@@ -40,7 +40,7 @@ def read_calib_tr(path: str | Path) -> np.ndarray:
             if len(fields) != 13:
                 raise FactError(f"Tr needs 12 values (a 3x4 matrix), found {len(fields) - 1}", path, n)
             Tr = np.eye(4)
-            Tr[:3, :4] = _floats(fields[1:], path, n).reshape(3, 4)
+            Tr[:3, :4] = finite_floats(fields[1:], path, n).reshape(3, 4)
             if abs(np.linalg.det(Tr[:3, :3]) - 1.0) > 1e-3:
                 raise FactError("Tr rotation is not a rotation (determinant != 1)", path, n)
             return Tr
@@ -66,7 +66,7 @@ def read_times(path: Path) -> np.ndarray:
             continue
         if len(fields) != 1:
             raise FactError(f"expected 1 value (seconds), found {len(fields)}", path, n)
-        vals.append(_floats(fields, path, n)[0])
+        vals.append(finite_floats(fields, path, n)[0])
     return np.asarray(vals, dtype=np.float64)
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.io.g2o import _floats
+from fact.io.numbers import finite_floats
 from fact.io.scene import check_speeds
 
 MARGIN_S = 0.5  # scans this close outside a time-speed series take its end value
@@ -91,7 +91,7 @@ def read_oxts_speeds(folder: str | Path) -> np.ndarray:
         if len(rows) != 1 or len(rows[0][1]) != OXTS_VALUES:
             found = f"{len(rows)} rows" if len(rows) != 1 else f"{len(rows[0][1])} values"
             raise FactError(f"an oxts file is one row of {OXTS_VALUES} values, found {found}", f)
-        v = _floats(rows[0][1], f, rows[0][0])
+        v = finite_floats(rows[0][1], f, rows[0][0])
         speeds[k] = np.hypot(v[OXTS_VF], v[OXTS_VL])
     return speeds
 
@@ -107,7 +107,7 @@ def _read_columns(path: Path) -> np.ndarray:
             raise FactError(f"expected 1 value (speed) or 2 (time speed), found {len(fields)}", path, n)
         if width is not None and len(fields) != width:
             raise FactError(f"expected {width} values like the rows above, found {len(fields)}", path, n)
-        width, vals = len(fields), _floats(fields, path, n)
+        width, vals = len(fields), finite_floats(fields, path, n)
         if vals[-1] < 0:
             raise FactError(f"speed {vals[-1]} m/s is negative (a speed over ground is >= 0)", path, n)
         rows.append(vals)

@@ -8,7 +8,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import from_quat, to_quat
-from fact.io.g2o import _floats
+from fact.io.numbers import finite_floats
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -23,7 +23,7 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
             continue
         if len(fields) != 8:
             raise FactError(f"expected 8 values (t tx ty tz qx qy qz qw), found {len(fields)}", path, n)
-        v = _floats(fields, path, n)
+        v = finite_floats(fields, path, n)
         norm = np.linalg.norm(v[4:8])
         if norm < 1e-9:
             raise FactError("quaternion has zero length", path, n)
