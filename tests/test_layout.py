@@ -17,7 +17,7 @@ PACKAGES = ("fact", "factviz")
 
 # fact's stages, lowest first: a module may import its own stage and the stages before it.
 STAGES = (
-    ("fact", "fact.errors", "fact.geometry", "fact.sensors", "fact.cliutil"),
+    ("fact", "fact.errors", "fact.yamlfile", "fact.geometry", "fact.sensors", "fact.beam_layout", "fact.cliutil"),
     ("fact.io",),
     ("fact.features", "fact.mapping"),
     ("fact.sim",),

@@ -18,6 +18,15 @@ from fact.sensors import get_sensor
 SCAN_SUFFIXES = (".ply", ".pcd", ".bin")
 
 
+def scan_files(folder: Path) -> list[Path]:
+    """The folder's .ply/.pcd/.bin scans in natural name order; FactError when it holds none."""
+    files = sorted((f for f in Path(folder).iterdir() if f.is_file() and f.suffix.lower() in SCAN_SUFFIXES),
+                   key=lambda f: natural_key(f.name))  # fmt: skip
+    if not files:
+        raise FactError(f"no scans ({', '.join(SCAN_SUFFIXES)}) in folder", folder)
+    return files
+
+
 def import_folder(
     scans_dir: str | Path,
     poses_path: str | Path,
@@ -36,12 +45,7 @@ def import_folder(
     scans_dir = Path(scans_dir)
     if not scans_dir.is_dir():
         raise FactError("scan folder not found", scans_dir)
-    files = sorted(
-        (f for f in scans_dir.iterdir() if f.is_file() and f.suffix.lower() in SCAN_SUFFIXES),
-        key=lambda f: natural_key(f.name),
-    )
-    if not files:
-        raise FactError(f"no scans ({', '.join(SCAN_SUFFIXES)}) in folder", scans_dir)
+    files = scan_files(scans_dir)
     timestamps = None
     if pose_format == "kitti":
         poses = read_kitti_poses(poses_path)

@@ -23,7 +23,6 @@ from typing import Any, Literal
 
 import numpy as np
 import pydantic
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from fact.errors import FactError
@@ -34,6 +33,7 @@ from fact.sensors import SENSORS, get_sensor
 from fact.sim.drive import DriveLimits, drive_states, poses_from_trajectory
 from fact.sim.lidar import Lidar, LidarEffects
 from fact.sim.worlds import World, build_world, style_params
+from fact.yamlfile import first_error, read_mapping
 
 SPEED_JITTER = 0.05
 
@@ -198,16 +198,7 @@ class Recipe(_Strict):
 def load_recipe(path: str | Path) -> Recipe:
     """Read and validate a recipe YAML; FactError with one line naming the file on any problem."""
     path = Path(path)
-    if not path.is_file():
-        raise FactError("recipe not found", path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise FactError(f"unreadable YAML: {problem}", path, None if mark is None else mark.line + 1) from None
-    if not isinstance(data, dict):
-        raise FactError("a recipe must be a YAML mapping", path)
+    data = read_mapping(path, "recipe")
     data.setdefault("name", path.stem)
     drive = data.get("drive")
     if isinstance(drive, dict) and drive.get("trajectory"):
@@ -215,11 +206,7 @@ def load_recipe(path: str | Path) -> Recipe:
     try:
         return Recipe.model_validate(data)
     except pydantic.ValidationError as exc:
-        errs = exc.errors()
-        loc = ".".join(str(x) for x in errs[0]["loc"])
-        more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
-        msg = errs[0]["msg"].removeprefix("Value error, ")
-        raise FactError(f"invalid recipe: {loc + ': ' if loc else ''}{msg}{more}", path) from None
+        raise FactError(f"invalid recipe: {first_error(exc)}", path) from None
 
 
 def get_world(recipe: Recipe) -> World:
