@@ -81,7 +81,7 @@ SOURCE = "folder of .ply/.pcd/.bin scans (sorted by name)"
 OPTIONS = (
     Option("poses", Path, ..., "trajectory file, one pose per scan (T_world_lidar)"),
     Option("pose_format", str, "kitti", "kitti or tum"),
-    Option("sensor", str, "hdl32", "sensor preset: hdl32, hdl64 or os128"),
+    Option("sensor", str, "hdl32", "sensor preset (`fact sensor list`) or sensor file SENSOR.yaml"),
     Option("graph", Path | None, None, "pose graph (g2o, lidar frame) whose edges to score; default consecutive"),
     Option("speeds", Path | None, None, "speeds file (one per scan, or time speed rows) or KITTI oxts folder"),
     Option("deskew", bool, False, "deskew scans by their per-point times (PCD/PLY time field) and the poses"),

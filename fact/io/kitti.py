@@ -186,7 +186,7 @@ SOURCE = "KITTI odometry root (holds sequences/ and optionally poses/)"
 OPTIONS = (
     Option("sequence", str, "00", "sequence number, e.g. 00"),
     Option("poses", Path | None, None, "estimated trajectory, KITTI camera convention (default: odometry)"),
-    Option("sensor", str, "hdl64", "sensor preset: hdl64, hdl32 or os128"),
+    Option("sensor", str, "hdl64", "sensor preset (`fact sensor list`) or sensor file SENSOR.yaml"),
     Option("first", int, 0, "first scan index"),
     Option("last", int | None, None, "last scan index (inclusive)"),
     Option("step", int, 1, "keep every step-th scan"),

@@ -369,7 +369,7 @@ OPTIONS = (
     Option("pose_format", str, "tum", "tum (interpolated at the cloud stamps) or kitti (one pose per kept scan)"),
     Option("odom_topic", str, "", "nav_msgs/Odometry topic of the body poses, interpolated at the cloud stamps"),
     Option("extrinsic", Path | None, None, "T_body_lidar, 4x4 or 3x4 text (default identity)"),
-    Option("sensor", str, "hdl32", "sensor preset: hdl32, hdl64 or os128"),
+    Option("sensor", str, "hdl32", "sensor preset (`fact sensor list`) or sensor file SENSOR.yaml"),
     Option("first", int, 0, "first cloud index"),
     Option("last", int | None, None, "last cloud index (inclusive)"),
     Option("step", int, 1, "keep every step-th cloud"),

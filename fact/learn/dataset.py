@@ -44,7 +44,7 @@ from fact.sensors import SENSORS
 from fact.sim.worlds import STYLES
 
 DEFAULT_SENSORS = ("hdl32", "hdl64")  # the sensors of a build that names none
-BUILD_SENSORS = tuple(SENSORS)  # any preset (also os128, the Ouster OS1-128)
+BUILD_SENSORS = tuple(SENSORS)  # any preset (fact.sensors)
 ODOMETRY_METHODS = ("gicp", "icp_p2l")  # alternate per scene
 # Dataset-only world presets: a style name for --styles, built as a simulator style with other parameters.
 WORLD_PRESETS = {
