@@ -7,7 +7,7 @@ the frame's, which tilts near points the most: only points beyond ``MIN_RANGE_M`
 above or below the beams' own (an Ouster's sensor frame is 36 mm under its lidar frame): the vertical offset
 that makes the peaks sharpest is fitted. Beams that hit nothing (up into an open sky) leave no ring, so a
 preset fits when few rings are left over and most of its beams are found (``PresetFit.fits``); of those
-that fit, the best has the highest ``PresetFit.score``.
+that fit, the best matches the most beams.
 """
 
 from __future__ import annotations
@@ -23,9 +23,12 @@ MIN_RANGE_M = 3.0  # nearer points are left out
 BIN_DEG = 0.01  # of the elevation histogram
 MAX_OFFSET_M = 0.1  # the vertical offsets tried, +-, every 5 mm
 MIN_GAP_DEG = 0.07  # two rings are at least this far apart (the densest preset: 0.167 deg)
-TOLERANCE_DEG = 0.2  # a ring matches a preset beam this close, or within half the beams' local spacing
+# A ring matches a preset beam within 0.3 of the beams' local spacing, kept between 0.08 and 0.2 deg: loose enough
+# for one unit's calibration against the data sheet, tight enough that a grid of a similar spacing drifts off.
+SPACING_SHARE, MIN_TOLERANCE_DEG, TOLERANCE_DEG = 0.3, 0.08, 0.2
 EXTRA = 0.1  # a preset fits when at most this share of the rings match none of its beams ...
-FOUND = 0.6  # ... and at least this share of its beams have their ring
+SPANNED = 0.85  # ... this share of its beams between the lowest and highest ring have their ring ...
+FOUND = 0.3  # ... and so do this share of all its beams
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,7 @@ class PresetFit:
     found: int  # of its beams with a ring within tolerance
     extra: int  # rings matching none of its beams
     rms_deg: float  # the matched rings' distance to their beams
+    spanned: int  # of its beams between the lowest and the highest ring (within tolerance)
 
     @property
     def score(self) -> float:
@@ -62,12 +66,15 @@ class PresetFit:
 
     @property
     def fits(self) -> bool:
-        """Few rings left over (beams that see nothing are not held against it) and most beams found."""
-        return self.extra <= max(1, EXTRA * (self.found + self.extra)) and self.found >= FOUND * self.beams
+        """Few rings left over, and a ring for nearly every beam the rings span: beams above or below them may
+        see nothing (an open sky, the vehicle's roof), those between them do."""
+        return (self.extra <= max(1, EXTRA * (self.found + self.extra)) and self.found >= SPANNED * self.spanned
+                and self.found >= FOUND * self.beams)  # fmt: skip
 
     def to_json(self) -> dict:
         return {"name": self.name, "beams": self.beams, "found": self.found, "extra": self.extra,
-                "rms_deg": round(self.rms_deg, 3), "score": round(self.score, 3)}  # fmt: skip
+                "spanned": self.spanned, "rms_deg": round(self.rms_deg, 3), "score": round(self.score, 3),
+                "fits": self.fits}  # fmt: skip
 
 
 def _elevations_deg(points: np.ndarray, offset_m: float) -> np.ndarray:
@@ -104,7 +111,7 @@ def detect_layout(scans: Iterable[np.ndarray], *, min_range_m: float = MIN_RANGE
 def _tolerances(beams_deg: np.ndarray) -> np.ndarray:
     gaps = np.diff(beams_deg)
     local = np.minimum(np.r_[gaps[:1], gaps], np.r_[gaps, gaps[-1:]])  # to the nearer neighbour
-    return np.maximum(TOLERANCE_DEG, 0.5 * local)
+    return np.clip(SPACING_SHARE * local, MIN_TOLERANCE_DEG, TOLERANCE_DEG)
 
 
 def preset_fit(layout: BeamLayout, sensor: SensorModel) -> PresetFit:
@@ -126,13 +133,15 @@ def preset_fit(layout: BeamLayout, sensor: SensorModel) -> PresetFit:
             count[i, j], sse[i, j] = c, -e
     found = int(count[n, m])
     rms = float(np.sqrt(sse[n, m] / found)) if found else float("nan")
-    return PresetFit(sensor.name, m, found, n - found, rms)
+    spanned = int(((beams >= rings.min() - tol) & (beams <= rings.max() + tol)).sum()) if n else 0
+    return PresetFit(sensor.name, m, found, n - found, rms, spanned)
 
 
 def ranked_fits(layout: BeamLayout, sensors: Sequence[SensorModel] | None = None) -> list[PresetFit]:
-    """Every preset (or the given sensors) fitted to the layout, best first: those that fit, by score, then rms."""
+    """Every preset (or the given sensors) fitted to the layout, best first: those that fit, by beams matched,
+    then the others by score; ties by rms."""
     fits = [preset_fit(layout, s) for s in (sensors if sensors is not None else SENSORS.values())]
-    return sorted(fits, key=lambda f: (not f.fits, -f.score, f.rms_deg if f.found else np.inf))
+    return sorted(fits, key=lambda f: (not f.fits, -f.found if f.fits else -f.score, f.rms_deg if f.found else np.inf))
 
 
 def sensor_warning(layout: BeamLayout, sensor: SensorModel) -> str | None:

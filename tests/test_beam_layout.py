@@ -86,23 +86,25 @@ def test_an_unknown_preset_names_the_presets_and_the_file_option():
         get_sensor("missing.yaml")
 
 
-def _simulated(sensor: SensorModel, seed: int = 3) -> np.ndarray:
-    """One scan of the sensor, 1.8 m above the street of an urban world."""
-    from fact.geometry import from_xyz_rpy
-    from fact.sim.lidar import Lidar
+@pytest.fixture(scope="module")
+def worlds():
     from fact.sim.worlds import build_world
 
-    world = build_world("urban", seed=seed, length_m=120)
+    return {style: build_world(style, seed=3, length_m=120) for style in ("urban", "highway")}
+
+
+@pytest.mark.parametrize("style", ["urban", "highway"])  # on a highway the beams above the horizon see nothing
+@pytest.mark.parametrize("name", sorted(SENSORS))
+def test_simulated_scans_of_every_preset_are_recognised_as_it_and_only_it(worlds, style, name):
+    from fact.geometry import from_xyz_rpy
+    from fact.sim.lidar import Lidar
+
+    world = worlds[style]
     x, y = world.path[40]
     pose = from_xyz_rpy(x, y, world.terrain.height(np.array([[x, y]]))[0] + 1.8, 0, 0, 0)
-    return Lidar(world, sensor, seed=seed).scan(pose, np.random.default_rng(seed)).points
-
-
-@pytest.mark.parametrize("name", sorted(SENSORS))
-def test_simulated_scans_of_every_preset_are_recognised_as_it(name):
-    layout = detect_layout([_simulated(SENSORS[name])])
+    layout = detect_layout([Lidar(world, SENSORS[name], seed=3).scan(pose, np.random.default_rng(3)).points])
     fits = ranked_fits(layout)
-    assert fits[0].name == name and fits[0].fits, [f.to_json() for f in fits[:3]]
+    assert fits[0].name == name and [f.name for f in fits if f.fits] == [name], [f.to_json() for f in fits[:3]]
     assert sensor_warning(layout, SENSORS[name]) is None
 
 
