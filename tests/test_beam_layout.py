@@ -155,3 +155,23 @@ def test_fact_sensor_detect_prints_the_rings_and_the_fit(tmp_path, capsys):
     assert run_app(app, "fact", ["sensor", "list"]) == 0
     listing = capsys.readouterr().out
     assert all(name in listing for name in SENSORS)
+
+
+def test_a_recipe_simulates_any_preset_and_its_sensor_enters_the_cache_key(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    import yaml
+
+    from fact.sim.cache import recipe_digest
+    from fact.sim.recipe import Recipe
+    from fact.sim.simulate import simulate_scans
+
+    recipe = {"name": "puck", "seed": 2, "sensor": "vlp16", "world": {"style": "carpark", "seed": 2, "length_m": 80},
+              "drive": {"speed_mps": 5, "n_scans": 2, "scan_every": 3}, "registration": {"loop_radius_m": 0}}  # fmt: skip
+    scene = simulate_scans(Recipe.model_validate(recipe), progress=False)
+    assert scene.sensor == SENSORS["vlp16"]
+    assert ranked_fits(detect_layout([s.points for s in scene.scans]))[0].name == "vlp16"
+    (tmp_path / "r.yaml").write_text(yaml.safe_dump(recipe))
+    before = recipe_digest(tmp_path / "r.yaml")
+    monkeypatch.setitem(SENSORS, "vlp16", replace(SENSORS["vlp16"], max_range_m=90.0))  # the preset revised
+    assert recipe_digest(tmp_path / "r.yaml") != before  # the same recipe file: a new scene

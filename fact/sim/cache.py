@@ -12,18 +12,23 @@ DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact
 # Enters every cached scene's key: bump it when the simulator's output changes (2: HDL-64E's two laser blocks;
 # 3: car-like drives within the recipe's turning radius, yaw rate, lateral and longitudinal limits, the body on
 # a suspension; loops from the estimate and place recognition, never ground truth; scene.meta["vehicle"];
-# 4: the speedometer's Scene.speeds).
+# 4: the speedometer's Scene.speeds). The sensor model enters the key too (a preset's beams may change).
 SIMULATOR_VERSION = 4
 
 
 def recipe_digest(recipe_path: Path) -> str:
-    """Short content hash of a recipe file, the trajectory file it names and the simulator version (a change of
-    any gives a new scene)."""
+    """Short content hash of a recipe file, the trajectory file it names, its sensor model and the simulator
+    version (a change of any gives a new scene)."""
+    import json
+
+    from fact.sensors import get_sensor
     from fact.sim.recipe import load_recipe
 
+    rec = load_recipe(recipe_path)
     h = hashlib.sha256(Path(recipe_path).read_bytes())
     h.update(f"simulator {SIMULATOR_VERSION}".encode())
-    trajectory = load_recipe(recipe_path).drive.trajectory
+    h.update(json.dumps(get_sensor(rec.sensor).to_dict(), sort_keys=True).encode())
+    trajectory = rec.drive.trajectory
     if trajectory is not None:
         h.update(Path(trajectory).read_bytes())
     return h.hexdigest()[:10]
