@@ -6,8 +6,8 @@ things smear them and are undone first: points close to the sensor (a beam's ori
 the frame's, which tilts near points the most: only points beyond ``MIN_RANGE_M`` count), and a frame origin
 above or below the beams' own (an Ouster's sensor frame is 36 mm under its lidar frame): the vertical offset
 that makes the peaks sharpest is fitted. Beams that hit nothing (up into an open sky) leave no ring, so a
-preset fits when few rings are left over and most of its beams are found (``PresetFit.fits``); of those
-that fit, the best matches the most beams.
+preset fits when few rings are left over and nearly every beam between the lowest and the highest ring has
+its ring (``PresetFit.fits``); of those that fit, the best matches the most beams.
 """
 
 from __future__ import annotations
@@ -73,7 +73,8 @@ class PresetFit:
 
     def to_json(self) -> dict:
         return {"name": self.name, "beams": self.beams, "found": self.found, "extra": self.extra,
-                "spanned": self.spanned, "rms_deg": round(self.rms_deg, 3), "score": round(self.score, 3),
+                "spanned": self.spanned, "rms_deg": round(self.rms_deg, 3) if self.found else None,
+                "score": round(self.score, 3),
                 "fits": self.fits}  # fmt: skip
 
 
@@ -121,7 +122,7 @@ def preset_fit(layout: BeamLayout, sensor: SensorModel) -> PresetFit:
     rings, beams = layout.elevations_deg, np.degrees(sensor.elevations())
     tol = _tolerances(beams)
     n, m = len(rings), len(beams)
-    # best[i, j]: (matches, -squared error) over the first i rings and j beams
+    # count[i, j], sse[i, j]: the best matching of the first i rings to the first j beams
     count, sse = np.zeros((n + 1, m + 1), int), np.zeros((n + 1, m + 1))
     for i in range(1, n + 1):
         for j in range(1, m + 1):
