@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import sys
+import warnings
 
 import typer
 
-from fact.errors import FactError
+from fact.errors import FactError, FactWarning
 
 try:  # typer >= 0.20 carries its own copy of click
     from typer import Abort, Exit
@@ -15,8 +16,22 @@ except ImportError:  # older typer runs on click
     from click.exceptions import Abort, ClickException, Exit
 
 
+def one_line_warnings(prog: str) -> None:
+    """Show FactWarnings as ``PROG: warning: MESSAGE`` (one line, no source path); other warnings as Python does."""
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, FactWarning):
+            print(f"{prog}: warning: {message}", file=file or sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def run_app(app: typer.Typer, prog: str, argv: list[str] | None = None) -> int:
-    """Run ``app``; FactError and usage errors print one line and return 2, no traceback."""
+    """Run ``app``; FactError and usage errors print one line and return 2, no traceback; FactWarnings one line."""
+    one_line_warnings(prog)
     try:
         app(args=argv, prog_name=prog, standalone_mode=False)
     except FactError as exc:

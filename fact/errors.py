@@ -15,3 +15,7 @@ class FactError(Exception):
         if path is not None:
             where = f"{path}:{line}: " if line is not None else f"{path}: "
         super().__init__(where + message)
+
+
+class FactWarning(UserWarning):
+    """A fallback the user should know of (an ignored file, an older format); the CLIs print it as one line."""

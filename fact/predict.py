@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from fact.children import die_with_parent
 from fact.errors import FactError
 from fact.features.pair import PairFeatures, extract_pair_features
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, CLASS_EPS_M, SYNTHETIC_LEVELS, pcr_class
@@ -172,23 +173,50 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
     return out
 
 
+class Stopped(Exception):
+    """Raised by parallel_edge_features when stop_feature_workers stopped it."""
+
+
+_RUNNING: dict[int, list] = {}  # each running parallel_edge_features: id -> [its executor, stopped?]
+
+
+def _terminate(ex: ProcessPoolExecutor) -> None:
+    for p in list((getattr(ex, "_processes", None) or {}).values()):
+        p.terminate()
+
+
+def stop_feature_workers() -> None:
+    """Stop every running parallel_edge_features of this process now, from any thread: its workers are
+    terminated (the edges in hand are dropped) and it raises Stopped (a closing viewer)."""
+    for run in list(_RUNNING.values()):
+        run[1] = True
+        _terminate(run[0])
+
+
 def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int, job=_features_job):
     """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers (or what ``job``
     of an edge index returns)."""
     _JOB.update(scene=scene, edges=edges, predictor=predictor)
     # Unlike multiprocessing.Pool, which waits forever for a worker that died, the executor raises.
-    ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"))
+    ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=die_with_parent,
+                             initargs=(os.getpid(),))  # fmt: skip
+    run = _RUNNING[id(ex)] = [ex, False]
     done = 0
     try:
         for f in ex.map(job, range(len(edges))):
             yield f
             done += 1
     except BrokenProcessPool:
+        if run[1]:
+            raise Stopped from None
         e = edges[done]
         raise FactError(f"a feature worker died (a crash, or the memory limit) on edge {e.target}-{e.source}; "
                         "nothing was written") from None  # fmt: skip
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)  # a stopped caller leaves no queued edges running
+        _RUNNING.pop(id(ex), None)
+        if done < len(edges):  # a stopped caller (a closing viewer, Ctrl-C) waits for none of the edges in hand
+            _terminate(ex)
+        ex.shutdown(wait=True, cancel_futures=True)  # ... and leaves no queued edges running
         _JOB.clear()
 
 

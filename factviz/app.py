@@ -7,6 +7,7 @@ run in background threads; a redraw thread repaints every tab after each change 
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 import time
@@ -18,11 +19,20 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.predict import Predictor
+from fact.predict import Predictor, Stopped, stop_feature_workers
+from factviz.lock import SceneLock
 from factviz.overview import Overview, load_overview, share_voxels
 from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
+
+
+class Closing(Exception):
+    """Raised in a background job when the server closes: the job ends quietly."""
+
+
+def _interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt
 
 
 def log(msg: str) -> None:
@@ -73,6 +83,9 @@ class ViewerApp:
         self._interactive = 0  # snaps and re-registrations running: background re-scoring yields to them
         self._views_lock = threading.Lock()
         review.listeners.append(lambda _r: self._dirty.set())
+        self.lock: SceneLock | None = None  # the scene's, when serve() opened it
+        self._closing = threading.Event()
+        self._jobs: list[threading.Thread] = []
         self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
         self._light_scene()
         self.server.on_client_connect(self._connect)
@@ -105,6 +118,8 @@ class ViewerApp:
         def run() -> None:
             try:
                 fn()
+            except (Closing, Stopped):  # the server is closing
+                pass
             except FactError as exc:
                 self.notify("Could not do that", str(exc), client=client, color="red")
             except Exception as exc:  # a bug: keep the server up, show it, log the trace
@@ -113,7 +128,13 @@ class ViewerApp:
 
         t = threading.Thread(target=run, name=name, daemon=True)
         t.start()
+        self._jobs = [j for j in self._jobs if j.is_alive()] + [t]
         return t
+
+    def check_open(self) -> None:
+        """Raise Closing in a background job once the server is closing (its progress callbacks call this)."""
+        if self._closing.is_set():
+            raise Closing
 
     def notify(self, title: str, body: str, *, client=None, color: str | None = None) -> None:
         """A notification in one tab (``client``) or in all."""
@@ -139,8 +160,12 @@ class ViewerApp:
         t = time.perf_counter()
         self.progress("Scoring edges", 0, len(self.review))
         try:
-            preds = predict_scene(self.review.scene, self.review.predictor, progress=False,
-                                  callback=lambda d, n: self.progress("Scoring edges", d, n))  # fmt: skip
+
+            def step(done: int, total: int) -> None:
+                self.check_open()
+                self.progress("Scoring edges", done, total)
+
+            preds = predict_scene(self.review.scene, self.review.predictor, progress=False, callback=step)
             self.review.set_predictions(preds)
         finally:
             self.progress(None)
@@ -166,9 +191,9 @@ class ViewerApp:
             try:
                 while self.review.affected and self.review.predictor is not None:
                     done = self.review.rescore_affected(lambda d, n: self.progress("Re-scoring affected edges", d, n),
-                                                        stop=lambda: self._interactive > 0)  # fmt: skip
+                                                        stop=lambda: self._interactive > 0 or self._closing.is_set())  # fmt: skip
                     if not done:
-                        if self._interactive == 0:
+                        if self._interactive == 0 or self._closing.is_set():
                             break
                         time.sleep(0.5)  # wait for the expert's job, then go on
             finally:
@@ -210,25 +235,69 @@ class ViewerApp:
                     log(f"redraw failed: {type(exc).__name__}: {exc}")
 
     def wait(self) -> None:
-        """Serve until interrupted."""
+        """Serve until interrupted: Ctrl-C, or SIGTERM (made the same), then close."""
+        previous = signal.signal(signal.SIGTERM, _interrupt)
         try:
             while True:
                 time.sleep(3600)
         except KeyboardInterrupt:
             log("stopped")
         finally:
-            self.server.stop()
+            signal.signal(signal.SIGTERM, previous)
+            self.close()
+
+    def close(self, timeout: float = 4.0) -> None:
+        """Stop serving and release the scene: background scoring stops now (its feature workers terminated,
+        fact.predict.stop_feature_workers), its jobs waited for up to ``timeout`` s. Nothing is lost: the journal
+        is on disk entry by entry, and edges left unscored are scored on the next open."""
+        self._closing.set()
+        stop_feature_workers()
+        self.server.stop()
+        deadline = time.monotonic() + timeout
+        for job in self._jobs:
+            job.join(max(0.0, deadline - time.monotonic()))
+        if self.lock is not None:
+            self.lock.release()
+
+
+def free_port(host: str, port: int) -> int:
+    """``port`` when nothing listens on it at ``host`` (0: any free one), else FactError: viser alone would
+    move to the next port without a word, and a bookmark on this one would show another server."""
+    import socket
+
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as exc:
+            raise FactError(f"port {port} on {host} is in use ({exc.strerror}); choose another with --port, or "
+                            "--port 0 for any free one") from None  # fmt: skip
+        return s.getsockname()[1]
 
 
 def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port: int = 8080,
           block: bool = True) -> ViewerApp:  # fmt: skip
-    """Open a scene folder in the viewer and serve it (until Ctrl-C when ``block``)."""
+    """Open a scene folder in the viewer and serve it (until Ctrl-C or SIGTERM when ``block``): one server per
+    scene (factviz.lock), on exactly the port asked for (0: a free one, printed)."""
     t = time.perf_counter()
     predictor = Predictor(model, threads=1)  # one torch thread: 2 cores thrash with 2
     if predictor.loaded.meta.get("task") != "pcr":
         raise FactError(f"model {model!r} is a {predictor.loaded.meta.get('task')} model; the viewer needs a pcr one")
-    review = Review.open(root, predictor)
-    app = ViewerApp(review, host=host, port=port)
+    if not (Path(root) / "scene.yaml").is_file():
+        raise FactError("not a scene folder (no scene.yaml)", root)
+    lock = SceneLock(root)
+    try:
+        port = free_port(host, port)
+        review = Review.open(root, predictor)
+        app = ViewerApp(review, host=host, port=port)
+    except BaseException:
+        lock.release()
+        raise
+    app.lock = lock
+    if app.server.get_port() != port:  # taken between the check and the start
+        app.close()
+        raise FactError(f"port {port} on {host} was taken while starting; choose another with --port")
+    lock.describe(app.url)
     n_bad = sum(1 for s in review.states if flagged(s.prediction))
     log(f"{review.scene.name}: {len(review.scene)} scans, {len(review)} edges, {len(review.unscored)} unscored, "
         f"{n_bad} flagged; ready in {time.perf_counter() - t:.1f} s")  # fmt: skip

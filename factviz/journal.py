@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import FactError, FactWarning
 
 JOURNAL_NAME = "corrections.jsonl"
 ACTIONS = ("snap", "reregister", "repair", "accept", "reject", "fix_flagged", "undo", "redo")
@@ -96,7 +96,7 @@ class Journal:
             f.truncate(offset)
             f.flush()
             os.fsync(f.fileno())
-        warnings.warn(f"{self.path}:{n}: a line cut short ({exc}) was moved to {torn.name}", stacklevel=3)
+        warnings.warn(f"{self.path}:{n}: a line cut short ({exc}) was moved to {torn.name}", FactWarning, stacklevel=3)
 
     def append(self, entry: Entry) -> None:
         """Write one entry; it is on disk when this returns."""

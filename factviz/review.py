@@ -35,7 +35,7 @@ from typing import Literal
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import FactError, FactWarning
 from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
@@ -135,13 +135,13 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
         if [(r.get("target"), r.get("source")) for r in rows] != [e.key for e in scene.edges]:
             raise ValueError("its edges are not the scene's")
     except (ValueError, KeyError, TypeError) as exc:
-        warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", stacklevel=2)
+        warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", FactWarning, stacklevel=2)
         return None, "", ""
     preds = [replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
              if "probabilities" in r else None for r, e in zip(rows, scene.edges)]  # fmt: skip
     if not isinstance(fmt := doc.get("format", 1), int) or fmt < PREDICTIONS_FORMAT:
         warnings.warn(f"{path} has no registration drift (an older format); re-run `fact predict` for that "
-                      "evidence", stacklevel=2)  # fmt: skip
+                      "evidence", FactWarning, stacklevel=2)  # fmt: skip
     return preds, str(doc.get("model", "")), str(doc.get("model_id", ""))
 
 
@@ -190,7 +190,7 @@ class Review:
         if preds is not None and predictor is not None and predictor.model_id not in ("", made_by):
             warnings.warn(f"{root / 'predictions.json'} was made by another version of the model "
                           f"({made_by or 'unknown'}, loaded {predictor.model_id}); re-run `fact predict` "
-                          "to refresh the scores", stacklevel=2)  # fmt: skip
+                          "to refresh the scores", FactWarning, stacklevel=2)  # fmt: skip
         return cls(scene, preds, root=root, predictor=predictor, model_name=name)
 
     # ---- reading -------------------------------------------------------------------------------

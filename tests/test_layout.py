@@ -17,7 +17,7 @@ PACKAGES = ("fact", "factviz")
 
 # fact's stages, lowest first: a module may import its own stage and the stages before it.
 STAGES = (
-    ("fact", "fact.errors", "fact.geometry", "fact.sensors", "fact.cliutil"),
+    ("fact", "fact.errors", "fact.children", "fact.geometry", "fact.sensors", "fact.cliutil"),
     ("fact.io",),
     ("fact.features", "fact.mapping"),
     ("fact.sim",),
@@ -28,7 +28,14 @@ STAGES = (
     ("fact.cli",),
 )
 # factviz: the review model (state, journal, report, demo) never imports the drawing layer.
-VIEWER_MODEL = ("factviz.review", "factviz.journal", "factviz.report", "factviz.demo", "factviz.eval_repair")
+VIEWER_MODEL = (
+    "factviz.review",
+    "factviz.journal",
+    "factviz.lock",
+    "factviz.report",
+    "factviz.demo",
+    "factviz.eval_repair",
+)
 VIEWER_DRAWING = ("factviz.app", "factviz.view", "factviz.pairview", "factviz.draw", "factviz.overview",
                   "factviz.export_panel", "factviz.worker")  # fmt: skip
 

@@ -165,12 +165,26 @@ def folder_scans(files: list[Path], has_intensity: bool) -> ScanFiles:
     return ScanFiles(files, read)
 
 
+def _umask() -> int:
+    """The process's umask, read without changing it where Linux shows it (os.umask alone would, for a moment)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_dir(out: str | Path) -> Iterator[Path]:
     """Yield a temporary sibling folder that replaces ``out`` only if the block succeeds."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp.chmod(0o777 & ~_umask())  # mkdtemp's 0700 would outlive the rename: the mode a plain mkdir gives
     try:
         yield tmp
     except BaseException:

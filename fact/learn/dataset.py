@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing as mp
+import os
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -30,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from fact.children import die_with_parent
 from fact.errors import FactError
 from fact.geometry import (
     SYNTHETIC_LEVELS,
@@ -128,7 +130,8 @@ def scene_recipe(cfg: BuildConfig, k: int):
 _SCENE: dict = {}
 
 
-def _init_worker(state: dict) -> None:
+def _init_worker(state: dict, parent_pid: int) -> None:
+    die_with_parent(parent_pid)
     _SCENE.clear()
     _SCENE.update(state)
 
@@ -254,7 +257,7 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> d
                 scans = deskew_scans(scans, odo, scene.timestamps)
             state = dict(cfg=cfg, scans=scans, gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
                          odometry=odo, method=method)  # fmt: skip
-            with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state,)) as ex:
+            with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state, os.getpid())) as ex:
                 bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
                 for it, sample in zip(items, ex.map(_item, items, chunksize=2)):
                     if sample is None:
