@@ -134,7 +134,7 @@ def test_an_import_with_a_mismatching_preset_warns_and_keeps_the_check(tmp_path,
             "--out", str(out)]  # fmt: skip
     assert run_app(app, "fact", argv) == 0
     err = capsys.readouterr().err
-    assert "warning:" in err and "--sensor os128" in err
+    assert len(err.strip().splitlines()) == 1 and err.startswith("fact: warning: ") and "--sensor os128" in err
     check = load_scene(out).meta["beam_layout"]
     assert check["beams"] == 128 and check["best_preset"]["name"] == "os128" and check["warning"]
     argv[argv.index("hdl32")] = "os128"

@@ -17,8 +17,16 @@ PACKAGES = ("fact", "factviz")
 
 # fact's stages, lowest first: a module may import its own stage and the stages before it.
 STAGES = (
-    ("fact", "fact.errors", "fact.children", "fact.yamlfile", "fact.geometry", "fact.sensors", "fact.beam_layout",
-     "fact.cliutil"),
+    (
+        "fact",
+        "fact.errors",
+        "fact.children",
+        "fact.yamlfile",
+        "fact.geometry",
+        "fact.sensors",
+        "fact.beam_layout",
+        "fact.cliutil",
+    ),
     ("fact.io",),
     ("fact.features", "fact.mapping"),
     ("fact.sim",),
