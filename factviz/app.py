@@ -84,6 +84,7 @@ class ViewerApp:
         self._views_lock = threading.Lock()
         review.listeners.append(lambda _r: self._dirty.set())
         self.lock: SceneLock | None = None  # the scene's, when serve() opened it
+        self.started = time.strftime("%Y-%m-%dT%H:%M:%S")  # this server's start: part of every tab's id
         self._closing = threading.Event()
         self._jobs: list[threading.Thread] = []
         self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)

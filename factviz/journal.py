@@ -48,6 +48,7 @@ class Entry:
     # per edge (parallel to edges, or empty): the weak axis (target frame) whose translation a repair took from the
     # motion model; the graph then has no information from the edge along it
     weak_axes: list[list[float] | None] = field(default_factory=list)
+    reverts: int = 0  # an undo or redo: the seq of the entry whose change it takes back or re-applies
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), separators=(",", ":"))

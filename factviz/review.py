@@ -505,23 +505,45 @@ class Review:
         Ts = [s.edge.T for s in self.states] if T_now is None else T_now
         return motion_model_guess(self.scene, k, exclude, edges=[replace(s.edge, T=T) for s, T in zip(self.states, Ts)])
 
-    def undo(self, client: str = "") -> Entry | None:
+    @property
+    def undo_target(self) -> Entry | None:
+        """The entry Undo would take back (None: nothing to undo)."""
+        return self._done[-1].entry if self._done else None
+
+    @property
+    def redo_target(self) -> Entry | None:
+        """The entry Redo would re-apply (None: nothing to redo)."""
+        return self._undone[-1].entry if self._undone else None
+
+    def undo(self, client: str = "", reverts: int = 0) -> Entry | None:
+        """Take back the last change; its journal entry names it (``reverts``: the seq a replayed entry names)."""
         with self.lock:
             if not self._done:
                 return None
-            change = self._done.pop()
+            change = self._pop(self._done, reverts, "undo")
             self._restore(change.before)
             self._undone.append(change)
-            return self._log(Entry(self._next_seq(), "undo", client=client))
+            return self._log(self._reverting("undo", change.entry, client))
 
-    def redo(self, client: str = "") -> Entry | None:
+    def redo(self, client: str = "", reverts: int = 0) -> Entry | None:
         with self.lock:
             if not self._undone:
                 return None
-            change = self._undone.pop()
+            change = self._pop(self._undone, reverts, "redo")
             self._done.append(change)
             self._restore(change.after)
-            return self._log(Entry(self._next_seq(), "redo", client=client))
+            return self._log(self._reverting("redo", change.entry, client))
+
+    def _pop(self, stack: list[_Change], reverts: int, action: str) -> _Change:
+        if reverts and stack[-1].entry.seq != reverts:  # a replayed journal that does not agree with itself
+            raise FactError(f"journal: {action} of entry {reverts}, but the last change is entry {stack[-1].entry.seq}",
+                            self.journal.path if self.journal else None)  # fmt: skip
+        return stack.pop()
+
+    def _reverting(self, action: str, of: Entry, client: str) -> Entry:
+        edges = ", ".join(f"{a}-{b}" for a, b in of.edges[:3]) + (" ..." if len(of.edges) > 3 else "")
+        return Entry(self._next_seq(), action, list(of.edges), client=client, reverts=of.seq,
+                     note=f"{action} of {of.action} #{of.seq}" + (f" ({edges})" if edges else ""))  # fmt: skip
 
     # ---- background re-scoring -------------------------------------------------------------------
     def rescore_affected(
@@ -641,10 +663,10 @@ class Review:
             for n, en in enumerate(entries, 1):
                 self._seq = max(self._seq, en.seq)
                 if en.action == "undo":
-                    self.undo()
+                    self.undo(reverts=en.reverts)
                     continue
                 if en.action == "redo":
-                    self.redo()
+                    self.redo(reverts=en.reverts)
                     continue
                 changes = {}
                 axes = en.weak_axes or [None] * len(en.edges)

@@ -58,7 +58,9 @@ class ClientView:
         from factviz.pairview import PairPanel
 
         self.app, self.client, self.review = app, client, app.review
-        self.cid = f"tab-{client.client_id}"
+        self.cid = (
+            f"tab-{client.client_id}@{app.started}"  # tab numbers restart with the server: the start tells them apart
+        )
         self.closed = False
         self.lock = threading.RLock()  # repaints (redraw thread) and events (viser's pool) take turns
         self.selected: int | None = None
@@ -97,8 +99,12 @@ class ClientView:
             self.next_btn = gui.add_button("Next edge", hint="hotkey N", icon="arrow-right")
             self.prev_btn.on_click(lambda e: self.step(-1))
             self.next_btn.on_click(lambda e: self.step(+1))
-            self.undo_btn = gui.add_button("Undo", hint="Ctrl+Z", icon="arrow-back-up", disabled=True)
-            self.redo_btn = gui.add_button("Redo", hint="Ctrl+Shift+Z", icon="arrow-forward-up", disabled=True)
+            self.undo_btn = gui.add_button(
+                "Undo", hint="Ctrl+Z", icon="arrow-back-up", disabled=not self.review.can_undo
+            )
+            self.redo_btn = gui.add_button("Redo", hint="Ctrl+Shift+Z", icon="arrow-forward-up",
+                                           disabled=not self.review.can_redo)  # fmt: skip
+            self._update_history_buttons()
             self.undo_btn.on_click(lambda e: self.history("undo"))
             self.redo_btn.on_click(lambda e: self.history("redo"))
         self.show_progress(self.app.progress_state)
@@ -270,7 +276,7 @@ class ClientView:
             self.axes.visible = bool(self.show_axes.value)
             self._update_edges(poses)
             self._update_queue()
-            self.undo_btn.disabled, self.redo_btn.disabled = not self.review.can_undo, not self.review.can_redo
+            self._update_history_buttons()
             self.pair.refresh()
             self.export.refresh()
 
@@ -345,13 +351,41 @@ class ClientView:
         if k is not None:
             self.app.record("select_to_pair_sent", time.perf_counter() - t)
 
+    def _update_history_buttons(self) -> None:
+        """Undo / Redo enabled as the shared history allows, each saying what it would do (and whose edit)."""
+        for btn, target, keys in ((self.undo_btn, self.review.undo_target, "Ctrl+Z"),
+                                  (self.redo_btn, self.review.redo_target, "Ctrl+Shift+Z")):  # fmt: skip
+            btn.disabled = target is None
+            btn.hint = keys if target is None else f"{keys}: {_describe(target, self.cid)}"
+
     def history(self, what: str) -> None:
-        """Undo or redo (shared by every tab), then re-score what moved."""
-        entry = self.review.undo(client=self.cid) if what == "undo" else self.review.redo(client=self.cid)
+        """Undo or redo (shared by every tab), then re-score what moved; the tab whose edit it was is told."""
+        with self.review.lock:  # the target read and the step taken together, whatever the other tabs do
+            target = self.review.undo_target if what == "undo" else self.review.redo_target
+            entry = self.review.undo(client=self.cid) if what == "undo" else self.review.redo(client=self.cid)
         if entry is None:
             self.client.add_notification(f"Nothing to {what}", "", auto_close_seconds=3.0)
             return
+        if target is not None and target.client and target.client != self.cid:
+            for v in self.app.all_views():
+                if v.cid == target.client:
+                    v.client.add_notification(f"Your edit was {'undone' if what == 'undo' else 'redone'} in another tab",
+                                              _describe(target, v.cid), auto_close_seconds=8.0)  # fmt: skip
         self.app.request_rescore()
+
+
+def _describe(entry, cid: str) -> str:
+    """An entry for a person: its action and edges, and whose it was (this tab, another, or an earlier session)."""
+    more = f" and {len(entry.edges) - 3} more" if len(entry.edges) > 3 else ""
+    edges = ", ".join(f"{a}-{b}" for a, b in entry.edges[:3]) + more
+    run = cid.partition("@")[2]
+    if entry.client == cid:
+        who = "this tab"
+    elif run and entry.client.endswith("@" + run):
+        who = f"another tab, {entry.client.partition('@')[0]}"
+    else:
+        who = "an earlier session"
+    return " ".join(x for x in (entry.action, edges, f"({who})") if x)
 
 
 def _cls(p: EdgePrediction | None) -> int | None:

@@ -125,6 +125,8 @@ def test_journal_replay_resumes_exactly(tmp_path):
     r.accept(6)  # clears the redo stack
     lines = (tmp_path / "s" / JOURNAL_NAME).read_text().splitlines()
     assert [json.loads(x)["action"] for x in lines] == ["snap", "accept", "reject", "undo", "accept"]
+    undo = json.loads(lines[3])  # names what it took back: the reject, entry 3, of the loop edge
+    assert undo["reverts"] == 3 and undo["edges"] == [list(s.edges[-1].key)] and "undo of reject #3" in undo["note"]
     first = json.loads(lines[0])
     assert first["edges"] == [[BAD, BAD + 1]] and np.allclose(first["T_before"][0], s.edges[BAD].T)
     again = Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
@@ -197,3 +199,39 @@ def test_constraint_is_the_target_scans_and_computed_once():
     assert c == translation_constraint(s.scans[0].points) and r.constraint(0) is c
     # Edge 1's target is scan 1: its own entry.
     assert r.constraint(1) == translation_constraint(s.scans[1].points) and set(s.constraints) == {0, 1}
+
+
+def test_undo_names_its_target_and_a_journal_that_disagrees_with_itself_is_refused(tmp_path):
+    scene = _scene()
+    save_scene(scene, tmp_path / "s")
+    from fact.io.scene import load_scene
+
+    s = load_scene(tmp_path / "s")
+    r = Review(s, _preds(s), root=tmp_path / "s")
+    assert r.undo_target is None and r.redo_target is None
+    accepted = r.accept(2)
+    r.accept(5)
+    assert r.undo_target.seq == accepted.seq + 1
+    r.undo()
+    assert r.redo_target.edges == [s.edges[5].key] and r.undo_target.seq == accepted.seq
+    path = tmp_path / "s" / JOURNAL_NAME
+    lines = path.read_text().splitlines()
+    tampered = json.loads(lines[-1]) | {"reverts": accepted.seq}  # claims to undo the first accept, not the last
+    path.write_text("\n".join(lines[:-1] + [json.dumps(tampered)]) + "\n")
+    with pytest.raises(
+        FactError, match=f"undo of entry {accepted.seq}, but the last change is entry {accepted.seq + 1}"
+    ):
+        Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
+
+
+def test_the_history_buttons_say_whose_edit_they_take_back():
+    from factviz.journal import Entry
+    from factviz.view import _describe
+
+    tab = "tab-1@2026-12-22T08:00:00"
+    assert _describe(Entry(3, "snap", [(3, 4)], client=tab), tab) == "snap 3-4 (this tab)"
+    many = Entry(4, "fix_flagged", [(1, 2), (3, 4), (5, 6), (7, 8)], client="tab-2@2026-12-22T08:00:00")
+    assert _describe(many, tab) == "fix_flagged 1-2, 3-4, 5-6 and 1 more (another tab, tab-2)"
+    assert _describe(Entry(5, "accept", [(1, 2)], client="tab-1@2026-12-21T09:00:00"), tab).endswith(
+        "(an earlier session)"
+    )
