@@ -206,6 +206,15 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
         page.get_by_text("No proposal").wait_for(timeout=10_000)
         page.get_by_text("· accepted ·").first.wait_for(timeout=10_000)
         assert _journal(tiny_scene)[-1]["client"] != entries[0]["client"]
+        # a tab opened after edits shows Undo enabled; this tab undoing the other's accept tells the other tab
+        assert other.get_by_role("button", name="Undo").is_enabled()
+        page.get_by_role("button", name="Undo").click()
+        other.get_by_text("Your edit was undone in another tab").wait_for(timeout=20_000)
+        undo = wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "undo" and _journal(tiny_scene)[-1], 20, "undo")
+        assert undo["note"].startswith("undo of accept") and undo["edges"] == [[target, source]]
+        page.get_by_role("button", name="Redo").click()
+        wait_until(lambda: _journal(tiny_scene)[-1]["action"] == "redo", 20, "redo of the accept")
+        page.get_by_text("· accepted ·").first.wait_for(timeout=10_000)
         other.close()
 
         # a gross error (about 8 m and 30 deg) typed in: FACT calls it worse, so it takes 'Apply anyway', and the
