@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from functools import cache
 from pathlib import Path
 
 import numpy as np
@@ -12,10 +13,14 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 from fact.errors import FactError
 from fact.yamlfile import first_error, read_mapping
 
+MAX_BEAMS, MAX_AZIMUTH_STEPS = 1024, 100_000  # far above any lidar's; a file's larger count is an error, not memory
+
 
 @dataclass(frozen=True)
 class SensorModel:
     """A spinning lidar: beam elevations, azimuth sampling, range limits and noise."""
+
+    __pydantic_config__ = ConfigDict(allow_inf_nan=False)  # from_dict: NaN and inf are refused
 
     name: str
     beams: int
@@ -34,11 +39,11 @@ class SensorModel:
 
     def __post_init__(self) -> None:
         bad = [
-            (self.beams < 2, f"needs at least 2 beams, not {self.beams}"),
+            (not 2 <= self.beams <= MAX_BEAMS, f"needs 2 to {MAX_BEAMS} beams, not {self.beams}"),
             (not self.elevation_min_rad < self.elevation_max_rad, "the lowest beam must be below the highest"),
             (not 0 <= self.min_range_m < self.max_range_m, "needs 0 <= min_range_m < max_range_m"),
             (not self.rate_hz > 0, "rate_hz must be positive"),
-            (self.azimuth_steps < 1, "azimuth_steps must be positive"),
+            (not 1 <= self.azimuth_steps <= MAX_AZIMUTH_STEPS, f"azimuth_steps must be 1 to {MAX_AZIMUTH_STEPS}"),
             (self.blocks is not None and self.beam_elevations_rad is not None, "give blocks or beam elevations, not both"),
         ]  # fmt: skip
         if msg := next((m for b, m in bad if b), None):
@@ -87,13 +92,17 @@ class SensorModel:
 
     @classmethod
     def from_dict(cls, d: dict) -> SensorModel:
-        keys = cls.__dataclass_fields__.keys()
-        kw = {k: v for k, v in d.items() if k in keys}
-        if kw.get("blocks") is not None:
-            kw["blocks"] = tuple((int(n), float(lo), float(hi)) for n, lo, hi in kw["blocks"])
-        if kw.get("beam_elevations_rad") is not None:
-            kw["beam_elevations_rad"] = tuple(float(e) for e in kw["beam_elevations_rad"])
-        return cls(**kw)
+        """Inverse of to_dict (other keys ignored); FactError when a value is missing or of the wrong type."""
+        try:
+            return _sensor_adapter().validate_python(d)
+        except pydantic.ValidationError as exc:
+            raise FactError(f"invalid sensor model: {first_error(exc)}") from None
+
+
+@cache
+def _sensor_adapter() -> pydantic.TypeAdapter:
+    """Validates a sensor dict against SensorModel's field types: finite numbers, lists taken as tuples."""
+    return pydantic.TypeAdapter(SensorModel)
 
 
 def even(name: str, beams: int, lowest_deg: float, highest_deg: float, **kw) -> SensorModel:
@@ -211,7 +220,7 @@ class SensorFile(BaseModel):
     range_noise_m: 0.015      # optional: the simulator's range noise
     """
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     name: str
     beams: int | None = Field(None, ge=2)

@@ -9,6 +9,9 @@ import yaml
 
 from fact.errors import FactError
 
+# The safe loader; libyaml's where installed: the pure-Python one takes minutes over deeply nested brackets.
+LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 
 def read_mapping(path: str | Path, what: str) -> dict:
     """The YAML mapping in ``path``; FactError naming the file (and line) when it is missing or unreadable."""
@@ -16,11 +19,13 @@ def read_mapping(path: str | Path, what: str) -> dict:
     if not path.is_file():
         raise FactError(f"{what} not found", path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_bytes(), Loader=LOADER)  # bytes: the reader's own error for text not UTF-8
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        problem = getattr(exc, "problem", None) or str(exc).partition("\n")[0]
         raise FactError(f"unreadable YAML: {problem}", path, None if mark is None else mark.line + 1) from None
+    except RecursionError:
+        raise FactError("unreadable YAML: nested too deeply", path) from None
     if not isinstance(data, dict):
         raise FactError(f"a {what} must be a YAML mapping", path)
     return data

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError, FactWarning
+from fact.geometry import N_CLASSES
 
 JOURNAL_NAME = "corrections.jsonl"
 ACTIONS = ("snap", "reregister", "repair", "accept", "reject", "fix_flagged", "undo", "redo")
@@ -81,7 +82,7 @@ class Journal:
             if line.strip():
                 try:
                     entries.append(_entry(json.loads(line)))
-                except (ValueError, TypeError, UnicodeDecodeError) as exc:
+                except (ValueError, TypeError, UnicodeDecodeError, RecursionError) as exc:
                     if not last:
                         raise FactError(f"unreadable journal entry: {exc}", self.path, n) from None
                     self._set_aside(data, offset, n, exc)
@@ -113,4 +114,39 @@ def _entry(d: dict) -> Entry:
     if not isinstance(d, dict) or d.get("action") not in ACTIONS:
         raise ValueError(f"unknown action {d.get('action') if isinstance(d, dict) else d!r}")
     d["edges"] = [tuple(e) for e in d.get("edges", [])]
-    return Entry(**d)
+    entry = Entry(**d)
+    _check(entry)
+    return entry
+
+
+PER_EDGE = {"T_before": (4, 4), "T_after": (4, 4), "scores_before": (N_CLASSES,), "scores_after": (N_CLASSES,),
+            "weak_axes": (3,)}  # fmt: skip
+
+
+def _check(en: Entry) -> None:
+    """ValueError unless the entry holds what the replay takes: integers, strings, finite arrays per edge."""
+    if not (_integer(en.seq) and _integer(en.reverts)):
+        raise ValueError("seq and reverts must be integers")
+    if not all(isinstance(x, str) for x in (en.time, en.client, en.note)):
+        raise ValueError("time, client and note must be strings")
+    if not all(len(e) == 2 and all(_integer(i) for i in e) for e in en.edges):
+        raise ValueError("edges must be [target, source] pairs of scan indices")
+    for name, shape in PER_EDGE.items():
+        v = getattr(en, name)
+        parallel = isinstance(v, list) and len(v) in (0, len(en.edges))
+        if not parallel or any(x is not None and not finite(x, shape) for x in v):
+            raise ValueError(f"{name} must be empty or hold a {'x'.join(map(str, shape))} array of finite numbers "
+                             "(or null) per edge")  # fmt: skip
+
+
+def _integer(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def finite(value, shape: tuple[int, ...]) -> bool:
+    """Whether a JSON value is an array of finite numbers of this shape."""
+    try:
+        a = np.asarray(value)
+    except ValueError:  # ragged
+        return False
+    return a.shape == shape and a.dtype.kind in "iuf" and bool(np.isfinite(a).all())

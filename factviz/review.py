@@ -36,12 +36,12 @@ from typing import Literal
 import numpy as np
 
 from fact.errors import FactError, FactWarning
-from fact.geometry import BAD_CLASS, invert, relative, rotation_angle
+from fact.geometry import BAD_CLASS, N_CLASSES, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, summarise
 from fact.triage import Evidence, flags, pair_flags, priority
-from factviz.journal import JOURNAL_NAME, Entry, Journal, matrix
+from factviz.journal import JOURNAL_NAME, Entry, Journal, finite, matrix
 
 # fixed: applied and better than before (Review._improves); changed: applied on the expert's word though it is not
 Status = Literal["unreviewed", "accepted", "fixed", "changed", "rejected"]
@@ -129,12 +129,16 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
         return None, "", ""
     try:
         doc = json.loads(path.read_text())
+        if not isinstance(doc, dict) or not isinstance(doc.get("edges"), list):
+            raise ValueError("not a predictions document")
         if doc.get("task", "pcr") != "pcr":
             raise ValueError(f"it holds {doc.get('task')} levels, not the five PCR classes")
         rows = doc["edges"]
+        if not all(isinstance(r, dict) and _row_ok(r) for r in rows):
+            raise ValueError(f"an edge's probabilities are not {N_CLASSES} finite numbers or its drift_m not one")
         if [(r.get("target"), r.get("source")) for r in rows] != [e.key for e in scene.edges]:
             raise ValueError("its edges are not the scene's")
-    except (ValueError, KeyError, TypeError) as exc:
+    except (ValueError, KeyError, TypeError, RecursionError) as exc:
         warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", FactWarning, stacklevel=2)
         return None, "", ""
     preds = [replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
@@ -143,6 +147,12 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
         warnings.warn(f"{path} has no registration drift (an older format); re-run `fact predict` for that "
                       "evidence", FactWarning, stacklevel=2)  # fmt: skip
     return preds, str(doc.get("model", "")), str(doc.get("model_id", ""))
+
+
+def _row_ok(r: dict) -> bool:
+    """Whether a predictions.json row's probabilities and drift, where given, are finite numbers."""
+    probs_ok = "probabilities" not in r or finite(r["probabilities"], (N_CLASSES,))
+    return probs_ok and (r.get("drift_m") is None or finite(r["drift_m"], ()))
 
 
 class Review:

@@ -14,7 +14,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import from_quat, to_quat
-from fact.io.numbers import finite_floats
+from fact.io.numbers import finite_floats, text_lines, unit_quaternion
 
 # Index permutation between rotation-first and translation-first 6-vectors (its own inverse).
 _SWAP = np.array([3, 4, 5, 0, 1, 2])
@@ -62,7 +62,7 @@ def read_g2o(path: str | Path) -> G2OGraph:
         raise FactError("g2o file not found", path)
     vertices: dict[int, np.ndarray] = {}
     edges = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#") or fields[0] == "FIX":
             continue
@@ -71,16 +71,23 @@ def read_g2o(path: str | Path) -> G2OGraph:
             if len(fields) != 9:
                 raise FactError(f"VERTEX_SE3:QUAT needs 8 values, found {len(fields) - 1}", path, n)
             v = finite_floats(fields[2:], path, n)
-            vertices[int(fields[1])] = from_quat(v[:3], v[3:7] / np.linalg.norm(v[3:7]))
+            vertices[_id(fields[1], path, n)] = from_quat(v[:3], unit_quaternion(v[3:7], path, n))
         elif tag == "EDGE_SE3:QUAT":
             if len(fields) != 31:
                 raise FactError(f"EDGE_SE3:QUAT needs 30 values, found {len(fields) - 1}", path, n)
             v = finite_floats(fields[3:], path, n)
-            T = from_quat(v[:3], v[3:7] / np.linalg.norm(v[3:7]))
+            T = from_quat(v[:3], unit_quaternion(v[3:7], path, n))
             info_g2o = np.zeros((6, 6))
             info_g2o[_IU] = v[7:]
             info_g2o = info_g2o + np.triu(info_g2o, 1).T
-            edges.append((int(fields[1]), int(fields[2]), T, g2o_to_rot_first(info_g2o)))
+            edges.append((_id(fields[1], path, n), _id(fields[2], path, n), T, g2o_to_rot_first(info_g2o)))
         else:
             raise FactError(f"unsupported g2o element {tag!r} (only VERTEX_SE3:QUAT, EDGE_SE3:QUAT)", path, n)
     return G2OGraph(vertices, edges)
+
+
+def _id(token: str, path: Path, n: int) -> int:
+    try:
+        return int(token)
+    except ValueError:
+        raise FactError(f"vertex id {token!r} is not an integer", path, n) from None

@@ -20,7 +20,7 @@ from fact.io.assemble import check_count, frame_indices, graph_edges, scene_from
 from fact.io.deskewing import Deskew
 from fact.io.importers import Option
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
-from fact.io.numbers import finite_floats
+from fact.io.numbers import finite_floats, text_lines
 from fact.io.pointbin import write_bin
 from fact.io.scene import Odometry, Scene, atomic_dir
 from fact.io.speeds import read_speeds
@@ -34,7 +34,7 @@ def read_calib_tr(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FactError("calibration file not found", path)
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         fields = line.split()
         if fields and fields[0] in TR_LABELS:
             if len(fields) != 13:
@@ -60,7 +60,7 @@ def lidar_to_cam(poses_lidar: np.ndarray, Tr: np.ndarray) -> np.ndarray:
 def read_times(path: Path) -> np.ndarray:
     """Timestamps in seconds, one per line."""
     vals = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         fields = line.split()
         if not fields:
             continue

@@ -8,6 +8,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import nearest_rigid
+from fact.io.numbers import text_lines
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
@@ -16,7 +17,7 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
     if not path.is_file():
         raise FactError("poses file not found", path)
     poses = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         fields = line.split()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+MAX_RATIO = 88  # the most LZF expands: a 3-byte back reference makes 264 bytes; checked before allocating
+
 
 def lzf_decompress(data: bytes, size: int) -> bytes:
     """The ``size`` bytes that ``data`` encodes; ValueError when it is corrupt or decodes to another size.
@@ -10,6 +12,8 @@ def lzf_decompress(data: bytes, size: int) -> bytes:
     (length from the top 3 bits, 7 meaning "add the next byte", plus 2; offset from the low 5 bits and
     the next byte, plus 1) into what was already decoded; references may overlap their own output.
     """
+    if size > MAX_RATIO * len(data):
+        raise ValueError(f"{len(data)} bytes cannot decode to {size}")
     out = bytearray(size)
     ip = op = 0
     n = len(data)

@@ -19,6 +19,7 @@ from fact.errors import FactError
 from fact.geometry import from_quat
 from fact.io.assemble import frame_indices, scene_from_files
 from fact.io.importers import Option
+from fact.io.numbers import unit_quaternion
 from fact.io.scene import Odometry, Scene
 from fact.io.speeds import interpolate_speeds
 from fact.sensors import HDL32E
@@ -27,18 +28,21 @@ TABLES = ("scene", "sample", "sample_data", "ego_pose", "calibrated_sensor", "se
 CHANNEL = "LIDAR_TOP"
 
 
-def pose_from_record(rec: dict) -> np.ndarray:
+def pose_from_record(rec: dict, path: Path | None = None) -> np.ndarray:
     """4x4 transform of an ego_pose or calibrated_sensor record (translation, rotation w x y z)."""
-    w, x, y, z = rec["rotation"]
-    q = np.array([x, y, z, w], dtype=np.float64)
-    return from_quat(np.asarray(rec["translation"], dtype=np.float64), q / np.linalg.norm(q))
+    t, q = np.asarray(rec["translation"], dtype=np.float64), np.asarray(rec["rotation"], dtype=np.float64)
+    if t.shape != (3,) or not np.all(np.isfinite(t)):
+        raise FactError(f"record {rec.get('token')!r}: translation must be 3 finite numbers", path)
+    return from_quat(t, unit_quaternion(q[[1, 2, 3, 0]] if q.shape == (4,) else q, path))
 
 
 def _json_list(path: Path, not_a_list: str) -> list:
     try:
-        records = json.loads(path.read_text())
+        records = json.loads(path.read_bytes())
     except json.JSONDecodeError as exc:
         raise FactError(f"bad JSON: {exc.msg}", path, exc.lineno) from None
+    except (UnicodeDecodeError, RecursionError) as exc:
+        raise FactError(f"bad JSON: {'nested too deeply' if isinstance(exc, RecursionError) else exc}", path) from None
     if not isinstance(records, list):
         raise FactError(not_a_list, path)
     return records
@@ -64,7 +68,7 @@ def can_bus_speeds(dataroot: Path, scene_name: str, utimes: np.ndarray) -> np.nd
     try:
         t = (np.array([m["utime"] for m in msgs], dtype=np.int64) - utimes[0]) * 1e-6
         vel = np.array([m["vel"] for m in msgs], dtype=np.float64)
-    except (KeyError, TypeError, ValueError):
+    except (KeyError, TypeError, ValueError, OverflowError):
         raise FactError("CAN bus pose messages need utime (us) and vel [vx, vy, vz] (m/s)", path) from None
     if vel.ndim != 2 or vel.shape[1] != 3:
         raise FactError("CAN bus pose messages need vel of 3 values [vx, vy, vz] (m/s)", path)
@@ -75,7 +79,7 @@ def lidar_records(tables: dict[str, list[dict]], scene_name: str, sweeps: bool =
     """LIDAR_TOP sample_data records of one scene (keyframes, plus sweeps if asked), by timestamp."""
     scenes = {s["name"]: s for s in tables["scene"]}
     if scene_name not in scenes:
-        raise FactError(f"no scene {scene_name!r} (found: {', '.join(sorted(scenes)) or 'none'})")
+        raise FactError(f"no scene {scene_name!r} (found: {', '.join(sorted(map(str, scenes))) or 'none'})")
     token = scenes[scene_name]["token"]
     samples = {s["token"] for s in tables["sample"] if s["scene_token"] == token}
     lidar = {s["token"] for s in tables["sensor"] if s.get("channel") == CHANNEL}
@@ -112,30 +116,34 @@ def import_nuscenes(
     if odometry is None and not use_gt_as_estimate:
         raise FactError("nuScenes import needs odometry for estimated poses (or use_gt_as_estimate)")
     tables = {name: load_table(dataroot, version, name) for name in TABLES}
-    recs = lidar_records(tables, scene_name, sweeps)
-    if not recs:
-        raise FactError(f"scene {scene_name!r} has no {CHANNEL} sample_data", dataroot / version)
-    recs = [recs[i] for i in frame_indices(len(recs), first, last, step)]
-    ego = {e["token"]: e for e in tables["ego_pose"]}
-    cal = {c["token"]: c for c in tables["calibrated_sensor"]}
     try:
-        gt = np.stack(
-            [
-                pose_from_record(ego[r["ego_pose_token"]]) @ pose_from_record(cal[r["calibrated_sensor_token"]])
-                for r in recs
-            ]
-        )
-    except KeyError as exc:
-        raise FactError(
-            f"sample_data refers to a missing record {exc}", dataroot / version / "sample_data.json"
-        ) from None
+        recs = lidar_records(tables, scene_name, sweeps)
+        if not recs:
+            raise FactError(f"scene {scene_name!r} has no {CHANNEL} sample_data", dataroot / version)
+        recs = [recs[i] for i in frame_indices(len(recs), first, last, step)]
+        ego = {e["token"]: e for e in tables["ego_pose"]}
+        cal = {c["token"]: c for c in tables["calibrated_sensor"]}
+        sample_data = dataroot / version / "sample_data.json"
+        try:
+            pairs = [(ego[r["ego_pose_token"]], cal[r["calibrated_sensor_token"]]) for r in recs]
+        except KeyError as exc:
+            raise FactError(f"sample_data refers to a missing record {exc}", sample_data) from None
+        gt = np.stack([pose_from_record(e, dataroot / version) @ pose_from_record(c, dataroot / version)
+                       for e, c in pairs])  # fmt: skip
+        tokens, files = [str(r["token"]) for r in recs], [dataroot / r["filename"] for r in recs]
+        utimes = np.array([r["timestamp"] for r in recs], dtype=np.int64)
+    except FactError as exc:
+        if exc.path is not None:
+            raise
+        raise FactError(str(exc), dataroot / version) from None  # what the tables hold: name them
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        raise FactError(f"malformed table records ({type(exc).__name__}: {exc})", dataroot / version) from None
     meta = {"source": "nuscenes", "dataroot": str(dataroot), "version": version, "scene": scene_name, "sweeps": sweeps}
-    meta["sample_data_tokens"] = [r["token"] for r in recs]
-    utimes = np.array([r["timestamp"] for r in recs], dtype=np.int64)
+    meta["sample_data_tokens"] = tokens
     if (speeds := can_bus_speeds(dataroot, scene_name, utimes)) is not None:
         meta["speeds"] = "can_bus pose"
     return scene_from_files(
-        [dataroot / r["filename"] for r in recs],
+        files,
         HDL32E,
         poses=gt.copy() if odometry is None else None,
         gt_poses=gt,

@@ -60,11 +60,15 @@ def _header(data: bytes, path: Path, is_last: Callable[[str], bool]) -> tuple[li
     raise FactError("header is not terminated", path)
 
 
-def _int(token: str, path: Path, line: int) -> int:
+def _int(token: str, path: Path, line: int | None, least: int = 0) -> int:
+    """A header's count or size: an integer of at least ``least``."""
     try:
-        return int(token)
+        value = int(token)
     except ValueError:
         raise FactError(f"expected an integer, found {token!r}", path, line) from None
+    if value < least:
+        raise FactError(f"expected an integer of at least {least}, found {value}", path, line)
+    return value
 
 
 def _ascii_rows(
@@ -91,7 +95,7 @@ def _ascii_rows(
                 [float(v) for v in text.split()]
             except ValueError:
                 raise FactError("values must be numbers", path, line) from None
-        raise
+        raise FactError("values must be numbers", path) from None
 
 
 def _binary_rows(data: bytes, offset: int, dtype: np.dtype, n_rows: int, path: Path) -> np.ndarray:
@@ -200,6 +204,8 @@ def read_ply(path: str | Path) -> Cloud:
     before, (_, count, props) = elements[: names.index("vertex")], elements[names.index("vertex")]
     if any(dt is None for _, dt in props):
         raise FactError("list properties in the PLY vertex element are not supported", path)
+    if len({name for name, _ in props}) < len(props):
+        raise FactError("the PLY vertex element names a property twice", path)
     if fmt == "ascii":
         skip = sum(c for _, c, _ in before)
         table = _ascii_rows(data, offset, len(lines) + 1, count, len(props), path, skip)
@@ -264,27 +270,31 @@ def read_pcd(path: str | Path) -> Cloud:
     k = len(names)
     sizes = [_int(s, path, head["SIZE"][1]) for s in head["SIZE"][0]] if "SIZE" in head else [4] * k
     types = [s.upper() for s in head["TYPE"][0]] if "TYPE" in head else ["F"] * k
-    counts = [_int(s, path, head["COUNT"][1]) for s in head["COUNT"][0]] if "COUNT" in head else [1] * k
+    counts = [_int(s, path, head["COUNT"][1], 1) for s in head["COUNT"][0]] if "COUNT" in head else [1] * k
     for key, vals in (("SIZE", sizes), ("TYPE", types), ("COUNT", counts)):
         if len(vals) != k:
             raise FactError(f"{key} has {len(vals)} entries for {k} FIELDS", path, head[key][1])
     dtypes = []
     for t, s in zip(types, sizes, strict=True):
-        if t not in "FIU" or s not in (1, 2, 4, 8) or (t == "F" and s not in (4, 8)):
+        if t not in ("F", "I", "U") or s not in (1, 2, 4, 8) or (t == "F" and s not in (4, 8)):
             raise FactError(f"unsupported PCD field type {t}{s}", path, head["TYPE"][1] if "TYPE" in head else None)
         dtypes.append(np.dtype({"F": "f", "I": "i", "U": "u"}[t] + str(s)))
     if "POINTS" in head:
         n_points = _int(head["POINTS"][0][0], path, head["POINTS"][1]) if head["POINTS"][0] else 0
     else:
         w, h = head.get("WIDTH", (["0"], None)), head.get("HEIGHT", (["1"], None))
-        n_points = _int(w[0][0], path, w[1]) * _int(h[0][0], path, h[1])
+        n_points = _int((w[0] or [""])[0], path, w[1]) * _int((h[0] or [""])[0], path, h[1])
+    record = sum(dt.itemsize * c for dt, c in zip(dtypes, counts, strict=True))
     mode = (head["DATA"][0] or [""])[0].lower()
+    if mode == "binary" and n_points * record > len(data) - offset:  # before a record type of any declared count
+        raise FactError(f"truncated: {n_points * record} bytes of point data expected, {len(data) - offset} found",
+                        path)  # fmt: skip
     if mode == "ascii":
         table = _ascii_rows(data, offset, len(lines) + 1, n_points, sum(counts), path)
         starts = np.cumsum([0, *counts])
         fields = {nm: table[:, starts[i]].astype(dt) for i, (nm, dt) in enumerate(zip(names, dtypes, strict=True))}
         for nm in {"rgb", "rgba"} & fields.keys():  # PCL writes a float rgb as its packed integer in ascii
-            if np.abs(table[:, starts[names.index(nm)]]).max() >= 1:
+            if len(table) and np.abs(table[:, starts[names.index(nm)]]).max() >= 1:
                 fields[nm] = table[:, starts[names.index(nm)]].astype(np.uint32)
     elif mode == "binary":
         dtype = np.dtype(

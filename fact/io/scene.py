@@ -31,6 +31,7 @@ from fact.io.g2o import G2OGraph, read_g2o, write_g2o
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
 from fact.io.pointbin import check_points, read_bin, write_bin
 from fact.sensors import SensorModel
+from fact.yamlfile import read_mapping
 
 FORMAT_VERSION = "fact-scene/1"
 EdgeKind = Literal["odometry", "loop"]
@@ -240,39 +241,69 @@ def load_scene(root: str | Path) -> Scene:
     meta_path = root / "scene.yaml"
     if not meta_path.is_file():
         raise FactError("not a scene folder (no scene.yaml)", root)
-    try:
-        meta = yaml.safe_load(meta_path.read_text())
-    except yaml.YAMLError as exc:
-        raise FactError(f"unreadable YAML: {exc}".splitlines()[0], meta_path) from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT_VERSION:
+    meta = read_mapping(meta_path, "scene.yaml")
+    if meta.get("format") != FORMAT_VERSION:
         raise FactError(f"unknown scene format (expected {FORMAT_VERSION})", meta_path)
-    n = int(meta["n_scans"])
+    n = meta.get("n_scans")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise FactError(f"n_scans must be a positive integer, not {n!r}", meta_path)
+    poses = read_kitti_poses(root / "poses.txt")  # first: the count checked before any per-scan work
+    if len(poses) != n:
+        raise FactError(f"{len(poses)} poses for {n} scans", root / "poses.txt")
     files = [root / "scans" / f"{i:06d}.bin" for i in range(n)]
     missing = [f for f in files if not f.is_file()]
     if missing:
         raise FactError(f"{len(missing)} of {n} scan files missing, first {missing[0].name}", root / "scans")
-    poses = read_kitti_poses(root / "poses.txt")
-    if len(poses) != n:
-        raise FactError(f"{len(poses)} poses for {n} scans", root / "poses.txt")
     gt = None
     if meta.get("ground_truth"):
         gt = read_kitti_poses(root / "poses_gt.txt")
         if len(gt) != n:
             raise FactError(f"{len(gt)} poses for {n} scans", root / "poses_gt.txt")
     graph = read_g2o(root / "graph.g2o")
-    loops = {tuple(p) for p in meta.get("loop_edges") or []}
-    edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
-    ts, speeds = meta.get("timestamps"), meta.get("speeds")
-    scene = Scene(
-        scans=folder_scans(files, bool(meta.get("intensity"))),
-        poses=poses,
-        edges=edges,
-        sensor=SensorModel.from_dict(meta["sensor"]),
-        gt_poses=gt,
-        name=meta.get("name", root.name),
-        timestamps=None if ts is None else np.asarray(ts, dtype=np.float64),
-        meta=meta.get("meta") or {},
-        speeds=None if speeds is None else np.asarray(speeds, dtype=np.float64),
-    )
-    scene.validate()
+    try:
+        loops = _loop_pairs(meta.get("loop_edges"))
+        edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
+        scene = Scene(
+            scans=folder_scans(files, bool(meta.get("intensity"))),
+            poses=poses,
+            edges=edges,
+            sensor=SensorModel.from_dict(meta.get("sensor")),
+            gt_poses=gt,
+            name=str(meta.get("name", root.name)),
+            timestamps=_numbers(meta.get("timestamps"), n, "timestamps"),
+            meta=_mapping(meta.get("meta")),
+            speeds=_numbers(meta.get("speeds"), n, "speeds"),
+        )
+        scene.validate()
+    except FactError as exc:
+        raise FactError(str(exc), meta_path) from None
     return scene
+
+
+def _loop_pairs(value) -> set[tuple[int, int]]:
+    """scene.yaml's loop_edges as (target, source) pairs."""
+    pairs = value or []
+    if not isinstance(pairs, list) or not all(
+        isinstance(p, list) and len(p) == 2 and all(isinstance(i, int) for i in p) for p in pairs
+    ):
+        raise FactError("loop_edges must be a list of [target, source] scan indices")
+    return {(a, b) for a, b in pairs}
+
+
+def _numbers(value, n: int, what: str) -> np.ndarray | None:
+    """scene.yaml's per-scan timestamps or speeds: None, or n finite numbers."""
+    if value is None:
+        return None
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        v = None
+    if v is None or v.shape != (n,) or not np.isfinite(v).all():
+        raise FactError(f"{what} must be a list of {n} finite numbers (one per scan)")
+    return v
+
+
+def _mapping(value) -> dict:
+    if not isinstance(value, dict | None):
+        raise FactError("meta must be a mapping")
+    return value or {}

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.io.numbers import finite_floats
+from fact.io.numbers import finite_floats, text_lines
 from fact.io.scene import check_speeds
 
 MARGIN_S = 0.5  # scans this close outside a time-speed series take its end value
@@ -87,7 +87,7 @@ def read_oxts_speeds(folder: str | Path) -> np.ndarray:
         raise FactError("no oxts files (0000000000.txt ...) in folder", data)
     speeds = np.empty(len(files))
     for k, f in enumerate(files):
-        rows = [(n, line.split()) for n, line in enumerate(f.read_text().splitlines(), start=1) if line.split()]
+        rows = [(n, line.split()) for n, line in enumerate(text_lines(f), start=1) if line.split()]
         if len(rows) != 1 or len(rows[0][1]) != OXTS_VALUES:
             found = f"{len(rows)} rows" if len(rows) != 1 else f"{len(rows[0][1])} values"
             raise FactError(f"an oxts file is one row of {OXTS_VALUES} values, found {found}", f)
@@ -99,7 +99,7 @@ def read_oxts_speeds(folder: str | Path) -> np.ndarray:
 def _read_columns(path: Path) -> np.ndarray:
     """(rows, 1 or 2) numbers of a speeds text file; the last column must be finite, non-negative speeds."""
     rows, width = [], None
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         fields = [f for f in re.split(r"[,\s]+", line.split("#", 1)[0].strip()) if f]
         if not fields:
             continue

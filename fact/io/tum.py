@@ -8,7 +8,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import from_quat, to_quat
-from fact.io.numbers import finite_floats
+from fact.io.numbers import finite_floats, text_lines, unit_quaternion
 
 
 def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -17,18 +17,15 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not path.is_file():
         raise FactError("poses file not found", path)
     stamps, poses = [], []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
+    for n, line in enumerate(text_lines(path), start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#"):
             continue
         if len(fields) != 8:
             raise FactError(f"expected 8 values (t tx ty tz qx qy qz qw), found {len(fields)}", path, n)
         v = finite_floats(fields, path, n)
-        norm = np.linalg.norm(v[4:8])
-        if norm < 1e-9:
-            raise FactError("quaternion has zero length", path, n)
         stamps.append(v[0])
-        poses.append(from_quat(v[1:4], v[4:8] / norm))
+        poses.append(from_quat(v[1:4], unit_quaternion(v[4:8], path, n)))
     if not poses:
         raise FactError("poses file holds no poses", path)
     return np.asarray(stamps, dtype=np.float64), np.stack(poses)

@@ -16,11 +16,16 @@ import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
+from functools import cache
 from typing import Literal
 
+import pydantic
 import torch
 import torch.nn.functional as F
+from pydantic import ConfigDict
 from torch import nn
+
+from fact.yamlfile import first_error
 
 Head = Literal["classification", "regression"]
 
@@ -28,6 +33,8 @@ Head = Literal["classification", "regression"]
 @dataclass(frozen=True)
 class ModelConfig:
     """Hyper-parameters of the network; ``paper()`` and ``small()`` are the two presets."""
+
+    __pydantic_config__ = ConfigDict(extra="forbid", allow_inf_nan=False)  # from_dict: known keys, finite numbers
 
     in_features: int = 8
     n_classes: int = 5
@@ -70,8 +77,16 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
-        """Inverse of ``to_dict``; unknown keys raise TypeError."""
-        return cls(**d)
+        """Inverse of ``to_dict``; ValueError naming the first unknown key or value of the wrong type."""
+        try:
+            return _config_adapter().validate_python(d)
+        except pydantic.ValidationError as exc:
+            raise ValueError(first_error(exc)) from None
+
+
+@cache
+def _config_adapter() -> pydantic.TypeAdapter:
+    return pydantic.TypeAdapter(ModelConfig)
 
 
 PRESETS = {"paper": ModelConfig.paper, "small": ModelConfig.small}

@@ -188,6 +188,34 @@ def read_trees(d: dict, config: ModelConfig, source: str | Path | None = None) -
     return trees
 
 
+def _first_line(exc: Exception) -> str:
+    return str(exc).partition("\n")[0]
+
+
+def _network(config: ModelConfig, state: Any, path: Path) -> PointTransformerNet:
+    """The network of ``config`` holding the tensors of ``state``. Its shapes are compared on the meta device
+    first, so that sizes the file does not hold are never allocated."""
+    if not isinstance(state, dict):
+        raise FactError("invalid model weights: state_dict is not a dict", path)
+    if not 0 <= config.nblocks < len(state):  # every stage holds tensors
+        raise FactError(f"weights do not fit the network: {config.nblocks} stages, {len(state)} tensors", path)
+    try:
+        with torch.device("meta"):
+            shapes = {k: v.shape for k, v in build_model(config).state_dict().items()}
+    except (RuntimeError, ValueError) as exc:  # e.g. a negative width, a dropout above 1
+        raise FactError(f"invalid model weights: bad model_config ({_first_line(exc)})", path) from None
+    held = {k: tuple(v.shape) if isinstance(v, torch.Tensor) else None for k, v in state.items()}
+    if bad := next((k for k in [*shapes, *held] if held.get(k) != shapes.get(k)), None):
+        raise FactError(f"weights do not fit the network: {bad} is {held.get(bad)}, the network's "
+                        f"{shapes.get(bad)}", path)  # fmt: skip
+    model = build_model(config)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as exc:
+        raise FactError(f"weights do not fit the network: {_first_line(exc)}", path) from None
+    return model
+
+
 def _same_floats(a: Any, b: tuple[float, ...]) -> bool:
     a = list(a)
     return len(a) == len(b) and all(math.isclose(float(x), y, rel_tol=0, abs_tol=1e-12) for x, y in zip(a, b))
@@ -255,17 +283,16 @@ def load_model(
         raw = path.read_bytes()
         d = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
     except Exception as exc:  # unpickling errors have many types; the message says which
-        raise FactError(f"cannot read model weights ({type(exc).__name__}: {str(exc).splitlines()[0]})", path) from None
+        raise FactError(f"cannot read model weights ({type(exc).__name__}: {_first_line(exc)})", path) from None
     if not isinstance(d, dict):
         raise FactError("invalid model weights: not a dict", path)
-    config = validate_meta(d, feature_names=feature_names, source=path)
+    try:
+        config = validate_meta(d, feature_names=feature_names, source=path)
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:  # entries of the wrong kind
+        raise FactError(f"invalid model weights ({type(exc).__name__}: {_first_line(exc)})", path) from None
     if task is not None and d["task"] != task:
         raise FactError(f"weights are for the {d['task']!r} task, not {task!r}", path)
-    model = build_model(config)
-    try:
-        model.load_state_dict(d["state_dict"])
-    except RuntimeError as exc:
-        raise FactError(f"weights do not fit the network: {str(exc).splitlines()[0]}", path) from None
+    model = _network(config, d["state_dict"], path)
     model.to(device).eval()
     meta = {k: v for k, v in d.items() if k != "state_dict"}
     model_id = hashlib.sha256(raw).hexdigest()[:12]

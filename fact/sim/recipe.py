@@ -201,8 +201,8 @@ def load_recipe(path: str | Path) -> Recipe:
     data = read_mapping(path, "recipe")
     data.setdefault("name", path.stem)
     drive = data.get("drive")
-    if isinstance(drive, dict) and drive.get("trajectory"):
-        drive["trajectory"] = str(path.parent / drive["trajectory"])
+    if isinstance(drive, dict) and isinstance(drive.get("trajectory"), str) and drive["trajectory"]:
+        drive["trajectory"] = str(path.parent / drive["trajectory"])  # other values: the validation's error
     try:
         return Recipe.model_validate(data)
     except pydantic.ValidationError as exc:
