@@ -19,3 +19,11 @@ class FactError(Exception):
 
 class FactWarning(UserWarning):
     """A fallback the user should know of (an ignored file, an older format); the CLIs print it as one line."""
+
+
+class InsufficientOverlap(FactError):
+    """A pair too thin for FACT to judge (too few co-visible points, or points on one line or plane): its state is
+    "insufficient overlap", never a guessed class."""
+
+
+INSUFFICIENT = "insufficient overlap"  # that state's name, in predictions.json, the journal and the viewer

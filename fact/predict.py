@@ -17,7 +17,7 @@ import torch
 from tqdm import tqdm
 
 from fact.children import die_with_parent
-from fact.errors import FactError
+from fact.errors import INSUFFICIENT, FactError, InsufficientOverlap
 from fact.features.pair import PairFeatures, extract_pair_features
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, CLASS_EPS_M, SYNTHETIC_LEVELS, pcr_class
 from fact.io.scene import Edge, Scene
@@ -64,6 +64,21 @@ def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePre
     return EdgePrediction(target, source, kind, [float(x) for x in p], int(p.argmax()), exp, ent)
 
 
+# A pair is judged only where FPS draws each co-visible point at most this many times: fewer co-visible points
+# than n_samples / COVISIBLE_REPEATS in a cloud is "insufficient overlap" (the network never saw such inputs).
+COVISIBLE_REPEATS = 2
+
+
+@dataclass
+class Unscorable:
+    """An edge FACT cannot judge (fact.errors.InsufficientOverlap), and why: no class is guessed for it."""
+
+    target: int
+    source: int
+    kind: str
+    reason: str
+
+
 class Predictor:
     """A loaded model that scores pairs; keep one and call it after every edit (no reload).
 
@@ -90,8 +105,9 @@ class Predictor:
     def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
         """The pair's network input and diagnostics."""
         settings = self.loaded.meta.get("feature_settings") or {}
+        n = settings.get("n_samples", 1024)
         return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
-                                     n_samples=settings.get("n_samples", 1024),
+                                     n_samples=n, min_covisible=max(1, n // COVISIBLE_REPEATS),
                                      sinkhorn_max_points=settings.get("sinkhorn_max_points"),
                                      max_points=settings.get("max_points"))  # fmt: skip
 
@@ -120,17 +136,25 @@ PREDICTIONS_FORMAT = 2  # of predictions.json: 2 has each edge's registration dr
 _JOB: dict = {}
 
 
-def _features_job(k: int) -> PairFeatures | None:
+def _features_or_reason(k: int) -> PairFeatures | str | None:
+    """Edge k's features, or why it has insufficient overlap, or None where it cannot be scored otherwise."""
     torch.set_num_threads(1)
     scene, edges, pred = _JOB["scene"], _JOB["edges"], _JOB["predictor"]
     e = edges[k]
     try:
         return pred.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor, workers=1)
-    except FactError:  # e.g. no co-visible points: reported as an unscored edge
+    except InsufficientOverlap as exc:
+        return str(exc)
+    except FactError:
         return None
 
 
-def _edge_job(k: int) -> tuple[PairFeatures | None, float | None]:
+def _features_job(k: int) -> PairFeatures | None:
+    f = _features_or_reason(k)
+    return f if isinstance(f, PairFeatures) else None
+
+
+def _edge_job(k: int) -> tuple[PairFeatures | str | None, float | None]:
     """An edge's features and its registration drift (None where the registration fails)."""
     from fact.mapping.evidence import registration_drift
     from fact.mapping.registration import crop_range
@@ -141,16 +165,19 @@ def _edge_job(k: int) -> tuple[PairFeatures | None, float | None]:
                                    crop_range(scene.scans[e.target].points, scene.sensor), e.T, num_threads=1)  # fmt: skip
     except FactError:
         drift = None
-    return _features_job(k), drift
+    return _features_or_reason(k), drift
+
+
+Scored = EdgePrediction | Unscorable | None  # an edge's verdict: a prediction, insufficient overlap, or not scored
 
 
 def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
-                  progress: bool = True, batch: int = 8, callback=None) -> list[EdgePrediction | None]:  # fmt: skip
-    """Score edges (default all) of a scene, features and registration drift in parallel over the cores; None
-    where unscorable."""
+                  progress: bool = True, batch: int = 8, callback=None) -> list[Scored]:  # fmt: skip
+    """Score edges (default all) of a scene, features and registration drift in parallel over the cores;
+    Unscorable where the pair has insufficient overlap, None where it cannot be scored otherwise."""
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
-    out: list[EdgePrediction | None] = [None] * len(edges)
+    out: list[Scored] = [None] * len(edges)
     pending: list[tuple[int, PairFeatures, float | None]] = []
 
     def flush() -> None:
@@ -162,8 +189,10 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
 
     with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
         for k, (f, drift) in enumerate(parallel_edge_features(scene, predictor, edges, workers, _edge_job)):
-            if f is not None:
+            if isinstance(f, PairFeatures):
                 pending.append((k, f, drift))
+            elif f is not None:
+                out[k] = Unscorable(edges[k].target, edges[k].source, edges[k].kind, f)
             if len(pending) >= batch:
                 flush()
             bar.update()
@@ -271,7 +300,7 @@ def predict_inputs(
 
 def predictions_json(
     model_name: str,
-    preds: list[EdgePrediction | None],
+    preds: list[Scored],
     scene: Scene | None = None,
     task: str = "pcr",
     model_id: str = "",
@@ -285,6 +314,11 @@ def predictions_json(
     """
     rows = []
     for k, p in enumerate(preds):
+        if isinstance(p, Unscorable):
+            rows.append(
+                {"target": p.target, "source": p.source, "kind": p.kind, "error": INSUFFICIENT, "reason": p.reason}
+            )
+            continue
         if p is None:
             e = scene.edges[k] if scene is not None else None
             rows.append({"target": e.target if e else None, "source": e.source if e else None, "error": "unscored"})
@@ -314,7 +348,7 @@ def predictions_stamp(path: str | Path) -> tuple[str, int] | None:
     try:
         doc = json.loads(Path(path).read_text())
         return (str(doc.get("model_id", "")), int(doc.get("format", 1))) if isinstance(doc, dict) else None
-    except (OSError, ValueError, TypeError):
+    except (OSError, ValueError, TypeError, OverflowError, RecursionError):
         return None
 
 

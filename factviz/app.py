@@ -25,6 +25,7 @@ from factviz.overview import Overview, load_overview, share_voxels
 from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
+PREDICT_CHUNK = 8  # edges scored between writes of predictions.json: a stopped server resumes from the last
 
 
 class Closing(Exception):
@@ -93,8 +94,8 @@ class ViewerApp:
         self.server.on_client_disconnect(self._disconnect)
         self._view_cls = ClientView
         threading.Thread(target=self._redraw_loop, name="factviz-redraw", daemon=True).start()
-        if review.predictor is not None and review.unscored and len(review.unscored) == len(review):
-            self.spawn(self.predict_all, name="factviz-predict")
+        if review.predictor is not None and (review.unscored or review.affected):
+            self.spawn(self._resume, name="factviz-predict")
 
     def map_box(self, poses: np.ndarray) -> np.ndarray:
         """(2,3) corners of the box where most of the map lies (3rd to 97th percentile) with these poses."""
@@ -154,20 +155,34 @@ class ViewerApp:
         for v in self.all_views():
             v.show_progress(self.progress_state)
 
+    def _resume(self) -> None:
+        """What a stop cut short, on open: the unscored edges scored, then the edges the journal's edits moved."""
+        if self.review.unscored:
+            self.predict_all()
+        if self.review.affected:
+            self.request_rescore()
+
     def predict_all(self) -> None:
-        """Score every edge of the scene (the first open of a scene without predictions); shows progress."""
+        """Score the unscored edges (every edge of a scene without predictions; those a stop left unscored),
+        PREDICT_CHUNK at a time, each chunk written to predictions.json; shows progress."""
         from fact.predict import predict_scene
 
         t = time.perf_counter()
-        self.progress("Scoring edges", 0, len(self.review))
+        todo = self.review.unscored
+        self.progress("Scoring edges", 0, len(todo))
         try:
-
-            def step(done: int, total: int) -> None:
+            for a in range(0, len(todo), PREDICT_CHUNK):
                 self.check_open()
-                self.progress("Scoring edges", done, total)
+                ks = todo[a : a + PREDICT_CHUNK]
 
-            preds = predict_scene(self.review.scene, self.review.predictor, progress=False, callback=step)
-            self.review.set_predictions(preds)
+                def step(done: int, _total: int, a=a) -> None:
+                    self.check_open()
+                    self.progress("Scoring edges", a + done, len(todo))
+
+                edges = [self.review.states[k].edge for k in ks]
+                preds = predict_scene(self.review.scene, self.review.predictor, edges=edges, progress=False,
+                                      callback=step)  # fmt: skip
+                self.review.set_predictions(preds, ks)
         finally:
             self.progress(None)
         self.record("predict_scene", time.perf_counter() - t)

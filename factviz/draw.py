@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from fact.errors import INSUFFICIENT
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, class_label
 
 # The one ordinal palette of the five misalignment classes I0..I4: green, yellow-green, yellow, orange, red.
@@ -20,6 +21,7 @@ CLASS_COLORS: np.ndarray = np.array(
     [(26, 150, 65), (140, 200, 60), (235, 200, 20), (245, 120, 30), (215, 25, 28)], dtype=np.uint8
 )
 UNSCORED_COLOR = np.array((150, 150, 150), np.uint8)
+INSUFFICIENT_COLOR = np.array((90, 160, 200), np.uint8)  # a pair too thin for FACT to judge (insufficient overlap)
 REJECTED_COLOR = np.array((70, 50, 90), np.uint8)
 SUSPECT_COLOR = np.array((200, 60, 210), np.uint8)  # an edge only the graph's evidence flags (FACT sees no error)
 FILTERED_COLOR = np.array((175, 175, 175), np.uint8)  # points the co-visibility filter removed
@@ -47,9 +49,11 @@ def _hex(rgb: Sequence[int]) -> str:
 
 
 def legend_rows() -> list[tuple[str, str]]:
-    """(hex colour, label with its epsilon bounds) per class, then evidence-only suspects, unscored and rejected."""
+    """(hex colour, label with its epsilon bounds) per class, then evidence-only suspects, insufficient overlap,
+    unscored and rejected."""
     rows = [(_hex(CLASS_COLORS[k]), class_label(k)) for k in range(N_CLASSES)]
     return rows + [(_hex(SUSPECT_COLOR), "suspect by evidence beyond FACT (FACT sees no error)"),
+                   (_hex(INSUFFICIENT_COLOR), f"{INSUFFICIENT} (too little co-visible to judge)"),
                    (_hex(UNSCORED_COLOR), "unscored"), (_hex(REJECTED_COLOR), "rejected loop")]  # fmt: skip
 
 

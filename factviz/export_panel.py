@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from fact.errors import INSUFFICIENT
 from fact.geometry import N_CLASSES
 
 DOWNLOAD_ORDER = ("ply", "pcd", "kitti", "tum", "g2o", "csv", "json")
@@ -12,7 +13,7 @@ DOWNLOAD_ORDER = ("ply", "pcd", "kitti", "tum", "g2o", "csv", "json")
 
 def summary_markdown(s: dict) -> str:
     """The review summary as markdown: predicted (and true) classes before/after, ATE/RPE before/after."""
-    keys = [f"I{c}" for c in range(N_CLASSES)] + ["unscored"]
+    keys = [f"I{c}" for c in range(N_CLASSES)] + ["unscored", INSUFFICIENT]
     head = "| | " + " | ".join(keys) + " |\n|---|" + "---|" * len(keys) + "\n"
     rows = [("predicted, before", s["classes_before"]), ("predicted, after", s["classes_after"])]
     if "true_classes_before" in s:

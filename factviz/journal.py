@@ -8,7 +8,8 @@ One JSON object per line::
 
 ``action`` is one of ``snap``, ``reregister``, ``repair``, ``accept``, ``reject``, ``fix_flagged``,
 ``undo``, ``redo``; ``edges`` lists the edges the action touched (several for ``fix_flagged``), and the
-per-edge lists run parallel to it. Undo and redo name no edges: they step the history.
+per-edge lists run parallel to it. Undo and redo name the entry they take back or re-apply (``reverts``) and
+its edges.
 A line cut short by a crash (the last one only) is moved aside to ``corrections.jsonl.torn`` with a
 warning when the journal is opened; any other unreadable line is an error naming the file and line, so
 nothing is replayed wrongly.
@@ -50,6 +51,8 @@ class Entry:
     # motion model; the graph then has no information from the edge along it
     weak_axes: list[list[float] | None] = field(default_factory=list)
     reverts: int = 0  # an undo or redo: the seq of the entry whose change it takes back or re-applies
+    # per edge (parallel to edges, or empty): why FACT cannot judge the applied measurement (insufficient overlap)
+    unscorable: list[str] = field(default_factory=list)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), separators=(",", ":"))
@@ -137,6 +140,9 @@ def _check(en: Entry) -> None:
         if not parallel or any(x is not None and not finite(x, shape) for x in v):
             raise ValueError(f"{name} must be empty or hold a {'x'.join(map(str, shape))} array of finite numbers "
                              "(or null) per edge")  # fmt: skip
+    u = en.unscorable
+    if not (isinstance(u, list) and len(u) in (0, len(en.edges)) and all(isinstance(x, str) for x in u)):
+        raise ValueError("unscorable must be empty or hold a string per edge")
 
 
 def _integer(x) -> bool:

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import INSUFFICIENT, FactError
 from fact.geometry import from_xyz_rpy, pcr_class, to_xyz_rpy
 from fact.predict import EdgePrediction
 from factviz.draw import (
@@ -237,9 +237,13 @@ class PairPanel:
         still = " · still flagged" if s.still_flagged else ""
         self.header_md.content = (f"**Edge {e.target}→{e.source}** · {e.kind} · {s.status}{still} · "
                                   f"revision {s.revision}")  # fmt: skip
+        none = f": {INSUFFICIENT}" if s.unscorable else ": unscored"
         self.probs_html.content = probability_bars_html(p.probabilities if p else [0.0] * 5,
-                                                        title="P(class) of its measurement" + ("" if p else ": unscored"))  # fmt: skip
+                                                        title="P(class) of its measurement" + ("" if p else none))  # fmt: skip
         lines = []
+        if s.unscorable:
+            lines.append(f"**{INSUFFICIENT.capitalize()}**: {s.unscorable}. FACT does not judge this pair; its "
+                         "registration and the graph's evidence below still can")  # fmt: skip
         if p is not None:
             lines.append(f"Estimated ε **{p.error_text}** (class I{p.predicted_class}) · "
                          f"P(≥I3) {p.p_bad:.2f} · entropy {p.entropy:.2f}")  # fmt: skip

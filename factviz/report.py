@@ -11,6 +11,7 @@ its current state; true epsilon and ATE/RPE need ground truth.
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 from dataclasses import replace
@@ -19,12 +20,11 @@ from typing import get_args
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import INSUFFICIENT, FactError
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, invert, pcr_class, rotation_angle
 from fact.io.export import EXPORT_FILES, export_scene
 from fact.io.scene import atomic_dir
 from fact.mapping.trajectory import ate, rpe
-from fact.predict import EdgePrediction
 from factviz.review import Review, Status
 
 REPORT_FILES = {"csv": "report.csv", "json": "report.json"}
@@ -35,9 +35,11 @@ def _number(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _scores(when: str, p: EdgePrediction | None) -> dict:
+def _scores(when: str, state) -> dict:
+    p = state.prediction
     return {
         f"class_{when}": None if p is None else p.predicted_class,
+        f"unscorable_{when}": state.unscorable,  # why FACT cannot judge it (insufficient overlap), else ""
         f"probabilities_{when}": None if p is None else list(p.probabilities),
         f"expected_error_{when}_m": None if p is None else _number(p.expected_error_m),
     }
@@ -58,8 +60,8 @@ def edge_rows(review: Review) -> list[dict]:
             "action": now.action,
             "change_m": float(np.linalg.norm(D[:3, 3])),
             "change_deg": math.degrees(rotation_angle(D)),
-            **_scores("before", was.prediction),
-            **_scores("after", now.prediction),
+            **_scores("before", was),
+            **_scores("after", now),
         }
         if scene.gt_poses is not None:
             for when, T in (("before", was.edge.T), ("after", e.T)):
@@ -69,11 +71,12 @@ def edge_rows(review: Review) -> list[dict]:
     return rows
 
 
-def _class_counts(classes) -> dict[str, int]:
-    counts = {f"I{c}": 0 for c in range(N_CLASSES)} | {"unscored": 0}
-    for c in classes:
-        key = "unscored" if c is None else f"I{c}"
-        counts[key] = counts.get(key, 0) + 1
+def _class_counts(classes, unscorable=None) -> dict[str, int]:
+    """Edges per class, unscored and (with ``unscorable``, parallel reasons) of insufficient overlap."""
+    counts = {f"I{c}": 0 for c in range(N_CLASSES)} | {"unscored": 0, INSUFFICIENT: 0}
+    for c, why in zip(classes, unscorable or itertools.repeat("")):
+        key = INSUFFICIENT if why else "unscored" if c is None else f"I{c}"
+        counts[key] += 1
     return counts
 
 
@@ -86,8 +89,8 @@ def summary(review: Review, *, rows: list[dict] | None = None) -> dict:
         "model": review.model_name or None,
         "edges": len(rows),
         "status": {s: sum(r["status"] == s for r in rows) for s in STATUSES},
-        "classes_before": _class_counts(r["class_before"] for r in rows),
-        "classes_after": _class_counts(r["class_after"] for r in active),
+        "classes_before": _class_counts([r["class_before"] for r in rows], [r["unscorable_before"] for r in rows]),
+        "classes_after": _class_counts([r["class_after"] for r in active], [r["unscorable_after"] for r in active]),
     }
     gt = review.scene.gt_poses
     if gt is not None:
@@ -104,7 +107,7 @@ def headline(s: dict) -> list[str]:
     """The summary's main numbers as short lines (classes before/after, status, ATE before/after)."""
 
     def counts(d: dict[str, int]) -> str:
-        return ", ".join(f"{k} {v}" for k, v in d.items() if v or k != "unscored")
+        return ", ".join(f"{k} {v}" for k, v in d.items() if v or k not in ("unscored", INSUFFICIENT))
 
     lines = [f"classes before: {counts(s['classes_before'])}", f"classes after:  {counts(s['classes_after'])}",
              "status: " + ", ".join(f"{k} {v}" for k, v in s["status"].items())]  # fmt: skip

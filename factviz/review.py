@@ -35,11 +35,11 @@ from typing import Literal
 
 import numpy as np
 
-from fact.errors import FactError, FactWarning
+from fact.errors import INSUFFICIENT, FactError, FactWarning, InsufficientOverlap
 from fact.geometry import BAD_CLASS, N_CLASSES, invert, relative, rotation_angle
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
-from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, summarise
+from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, Scored, Unscorable, summarise
 from fact.triage import Evidence, flags, pair_flags, priority
 from factviz.journal import JOURNAL_NAME, Entry, Journal, finite, matrix
 
@@ -60,10 +60,17 @@ class EdgeState:
 
     edge: Edge  # T is the current measurement
     prediction: EdgePrediction | None  # score of edge.T
+    unscorable: str = ""  # why FACT cannot judge the measurement (insufficient overlap); then prediction is None
     status: Status = "unreviewed"
     revision: int = 0  # bumped by every change of this edge
     action: str = ""  # the journal action that last changed it (snap, reregister, fix_flagged, accept, reject)
     map_prediction: EdgePrediction | None = None  # score of the pair as the current map places it
+
+    @property
+    def verdict(self) -> Scored:
+        """FACT's verdict on the measurement: its prediction, Unscorable, or None (not scored yet)."""
+        e = self.edge
+        return Unscorable(e.target, e.source, e.kind, self.unscorable) if self.unscorable else self.prediction
 
     @property
     def expert(self) -> bool:
@@ -98,6 +105,7 @@ class Proposal:
     fitness_after: float | None = None
     method: str = ""
     error: str = ""  # why it could not be scored (e.g. nothing co-visible)
+    unscorable: str = ""  # why the pair has insufficient overlap at T: applied, the edge is in that state
     improves: bool = False  # better than the measurement (Review._improves)
     candidates: list = field(default_factory=list)  # repair: fact.repair.Verdict of every candidate, best first
     note: str = ""  # e.g. the weak axis whose translation the motion model gave
@@ -122,7 +130,21 @@ def _moved(A: np.ndarray, B: np.ndarray) -> bool:
     return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D)) > MOVED_M
 
 
-def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | None] | None, str, str]:
+def _verdict(p: Scored) -> tuple[EdgePrediction | None, str]:
+    """(prediction, why unscorable) of a verdict."""
+    return (None, p.reason) if isinstance(p, Unscorable) else (p, "")
+
+
+def _row_verdict(r: dict, e: Edge) -> Scored:
+    """An edge's verdict from its predictions.json row."""
+    if "probabilities" in r:
+        return replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
+    if r.get("error") == INSUFFICIENT:
+        return Unscorable(e.target, e.source, e.kind, str(r.get("reason", "")))
+    return None
+
+
+def read_predictions(path: Path, scene: Scene) -> tuple[list[Scored] | None, str, str]:
     """Predictions, model name and model_id from predictions.json if it is for this scene's edges (else None, with
     a warning)."""
     if not path.is_file():
@@ -141,8 +163,7 @@ def read_predictions(path: Path, scene: Scene) -> tuple[list[EdgePrediction | No
     except (ValueError, KeyError, TypeError, RecursionError) as exc:
         warnings.warn(f"{path}: ignored ({exc}); the scene will be re-scored", FactWarning, stacklevel=2)
         return None, "", ""
-    preds = [replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
-             if "probabilities" in r else None for r, e in zip(rows, scene.edges)]  # fmt: skip
+    preds = [_row_verdict(r, e) for r, e in zip(rows, scene.edges)]
     if not isinstance(fmt := doc.get("format", 1), int) or fmt < PREDICTIONS_FORMAT:
         warnings.warn(f"{path} has no registration drift (an older format); re-run `fact predict` for that "
                       "evidence", FactWarning, stacklevel=2)  # fmt: skip
@@ -161,7 +182,7 @@ class Review:
     def __init__(
         self,
         scene: Scene,
-        predictions: list[EdgePrediction | None] | None = None,
+        predictions: list[Scored] | None = None,
         *,
         root: str | Path | None = None,
         predictor: Predictor | None = None,
@@ -174,7 +195,7 @@ class Review:
         preds = predictions if predictions is not None else [None] * len(scene.edges)
         if len(preds) != len(scene.edges):
             raise FactError(f"{len(preds)} predictions for {len(scene.edges)} edges")
-        self.states = [EdgeState(replace(e, T=e.T.copy()), p) for e, p in zip(scene.edges, preds)]
+        self.states = [EdgeState(replace(e, T=e.T.copy()), *_verdict(p)) for e, p in zip(scene.edges, preds)]
         self.original = [replace(s) for s in self.states]
         self.index = {s.edge.key: k for k, s in enumerate(self.states)}
         self.poses = np.array(scene.poses, dtype=np.float64)
@@ -213,7 +234,8 @@ class Review:
 
     @property
     def unscored(self) -> list[int]:
-        return [k for k, s in enumerate(self.states) if s.prediction is None and s.active]
+        """Edges not scored yet (those of insufficient overlap are judged: not to be scored again)."""
+        return [k for k, s in enumerate(self.states) if s.prediction is None and not s.unscorable and s.active]
 
     def evidence(self, k: int) -> Evidence:
         """What FACT and the graph say of edge k now (fact.triage.Evidence)."""
@@ -304,14 +326,16 @@ class Review:
         return bool(self._undone)
 
     # ---- proposals -------------------------------------------------------------------------------
-    def _score(self, k: int, T: np.ndarray) -> tuple[EdgePrediction | None, object | None, str]:
-        """Prediction, features and, when it cannot be scored, why."""
+    def _score(self, k: int, T: np.ndarray) -> tuple[Scored, object | None, str]:
+        """Verdict (Unscorable for insufficient overlap), features and, when it cannot be scored, why."""
         if self.predictor is None:
             return None, None, "no model loaded"
         e = self.states[k].edge
         try:
             probs, feats = self.predictor.score_pair(self.scene.scans[e.target].points, self.scene.scans[e.source].points,
                                                      T, self.scene.sensor)  # fmt: skip
+        except InsufficientOverlap as exc:
+            return Unscorable(e.target, e.source, e.kind, str(exc)), None, f"{INSUFFICIENT}: {exc}"
         except FactError as exc:  # e.g. nothing co-visible: the proposal stays unscored
             return None, None, str(exc)
         return summarise(probs, e.target, e.source, e.kind), feats, ""
@@ -335,8 +359,9 @@ class Review:
     def propose_snap(self, k: int, T: np.ndarray) -> Proposal:
         """The expert's hand-placed T for edge k, re-scored by FACT."""
         rev = self.states[k].revision
-        pred, feats, err = self._score(k, np.asarray(T, dtype=np.float64))
-        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err,
+        verdict, feats, err = self._score(k, np.asarray(T, dtype=np.float64))
+        pred, thin = _verdict(verdict)
+        return Proposal(k, "snap", np.array(T, dtype=np.float64), pred, rev, feats, error=err, unscorable=thin,
                         improves=self._improves(k, pred, np.asarray(T, dtype=np.float64)))  # fmt: skip
 
     def repair_inputs(
@@ -391,9 +416,10 @@ class Review:
         kw = FINE if method == "gicp" else ODOMETRY_DEFAULTS.get(method, {})
         before = register(src, tgt, init, method, max_iter=0, **kw)  # fitness at the starting pose, as after
         res = reregister(src, tgt, init) if method == "gicp" else register(src, tgt, init, method, **kw)
-        pred, feats, err = self._score(k, res.T)
+        verdict, feats, err = self._score(k, res.T)
+        pred, thin = _verdict(verdict)
         return Proposal(k, "reregister", res.T, pred, rev, feats, before.fitness, res.fitness, method, err,
-                        improves=self._improves(k, pred, res.T))  # fmt: skip
+                        unscorable=thin, improves=self._improves(k, pred, res.T))  # fmt: skip
 
     # ---- actions ---------------------------------------------------------------------------------
     def apply(self, proposal: Proposal, client: str = "", *, confirm: bool = False) -> Entry:
@@ -412,7 +438,13 @@ class Review:
                 raise NoImprovement(f"{what} ({_describe(self.states[k].prediction)} now, "
                                     f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
             status = "fixed" if better else "changed"
-            change = (proposal.T, proposal.prediction, status, proposal.weak_axis)
+            e = self.states[k].edge
+            verdict = (
+                Unscorable(e.target, e.source, e.kind, proposal.unscorable)
+                if proposal.unscorable
+                else proposal.prediction
+            )
+            change = (proposal.T, verdict, status, proposal.weak_axis)
             return self._commit(proposal.action, {k: change}, client, note=proposal.method)
 
     def accept(self, k: int, client: str = "", revision: int | None = None) -> Entry:
@@ -420,7 +452,7 @@ class Review:
         with self.lock:
             self._check_revision(k, revision)
             s = self.states[k]
-            return self._commit("accept", {k: (s.edge.T, s.prediction, "accepted")}, client)
+            return self._commit("accept", {k: (s.edge.T, s.verdict, "accepted")}, client)
 
     def reject(self, k: int, client: str = "", revision: int | None = None) -> Entry:
         """Remove loop closure k from the graph."""
@@ -429,7 +461,7 @@ class Review:
             if s.edge.kind != "loop":
                 raise FactError(f"edge {s.edge.key} is odometry: only loop closures can be rejected")
             self._check_revision(k, revision)
-            return self._commit("reject", {k: (s.edge.T, s.prediction, "rejected")}, client)
+            return self._commit("reject", {k: (s.edge.T, s.verdict, "rejected")}, client)
 
     def fix_flagged(
         self,
@@ -571,7 +603,7 @@ class Review:
             if stop is not None and stop():
                 break
             e = self.states[k].edge
-            pred = self._score(k, relative(poses[e.target], poses[e.source]))[0]
+            pred = _verdict(self._score(k, relative(poses[e.target], poses[e.source]))[0])[0]
             with self.lock:
                 if not np.array_equal(poses, self.poses):  # the map changed meanwhile: start again
                     break
@@ -583,20 +615,23 @@ class Review:
                 progress(n + 1, len(todo))
         return done
 
-    def set_predictions(self, preds: list[EdgePrediction | None]) -> None:
-        """Scores of every edge's measurement (a whole-scene prediction); writes predictions.json."""
+    def set_predictions(self, preds: list[Scored], indices: list[int] | None = None) -> None:
+        """Scores of the measurements of edges ``indices`` (default all); writes predictions.json while nothing is
+        edited (edges not scored yet are "unscored" there: the next open scores them)."""
         from fact.predict import predictions_json, write_predictions
 
         with self.lock:
-            for k, (s, p) in enumerate(zip(self.states, preds)):
+            for k, p in zip(range(len(self.states)) if indices is None else indices, preds, strict=True):
+                s = self.states[k]
                 if s.status == "unreviewed":
-                    s.prediction = p
-                if self.original[k].prediction is None:
-                    self.original[k].prediction = p
+                    s.prediction, s.unscorable = _verdict(p)
+                if self.original[k].verdict is None:
+                    self.original[k].prediction, self.original[k].unscorable = _verdict(p)
+            verdicts = [s.verdict for s in self.original]
         if self.root is not None and self.predictor is not None and not any(s.revision for s in self.states):
             write_predictions(
                 self.root / "predictions.json",
-                predictions_json(self.predictor.name, preds, self.scene, model_id=self.predictor.model_id),
+                predictions_json(self.predictor.name, verdicts, self.scene, model_id=self.predictor.model_id),
             )
         self._notify()
 
@@ -610,7 +645,7 @@ class Review:
         return self._seq
 
     def _commit(self, action: str, changes: dict, client: str, note: str = "") -> Entry:
-        """Apply changes {k: (T, prediction, status[, weak axis])} as one journalled, undoable step."""
+        """Apply changes {k: (T, verdict, status[, weak axis])} as one journalled, undoable step."""
         from fact.mapping.candidates import information_without_axis
 
         before = {k: replace(self.states[k]) for k in changes}
@@ -620,8 +655,9 @@ class Review:
             axes[k] = weak[0] if weak and weak[0] is not None else None
             info = s.edge.information if axes[k] is None else information_without_axis(
                 s.edge.information, T, np.asarray(axes[k]), keep=WEAK_AXIS_KEEP)  # fmt: skip
-            after[k] = replace(s, edge=replace(s.edge, T=T, information=info), prediction=pred, status=status,
-                               revision=s.revision + 1, action=action)  # fmt: skip
+            pred, thin = _verdict(pred)
+            after[k] = replace(s, edge=replace(s.edge, T=T, information=info), prediction=pred, unscorable=thin,
+                               status=status, revision=s.revision + 1, action=action)  # fmt: skip
         keys = list(changes)
         entry = Entry(
             self._next_seq(), action, [self.states[k].edge.key for k in keys],
@@ -629,6 +665,7 @@ class Review:
             [_probs(before[k].prediction) for k in keys], [_probs(after[k].prediction) for k in keys],
             client=client, note=note,
             weak_axes=[None if axes[k] is None else list(map(float, axes[k])) for k in keys] if any(axes.values()) else [],
+            unscorable=[after[k].unscorable for k in keys] if any(after[k].unscorable for k in keys) else [],
         )  # fmt: skip
         self._log(entry)  # on disk before the state changes: a crash loses nothing applied
         self._done.append(_Change(entry, before, after))
@@ -680,16 +717,19 @@ class Review:
                     continue
                 changes = {}
                 axes = en.weak_axes or [None] * len(en.edges)
-                for key, T, probs, axis in zip(en.edges, en.T_after, en.scores_after, axes):
+                thin = en.unscorable or [""] * len(en.edges)
+                for key, T, probs, axis, why in zip(en.edges, en.T_after, en.scores_after, axes, thin):
                     k = self.index.get(tuple(key))
                     if k is None:
                         raise FactError(f"journal entry {n} names edge {tuple(key)}, not in this scene",
                                         self.journal.path if self.journal else None, n)  # fmt: skip
                     e = self.states[k].edge
                     pred = None if probs is None else summarise(probs, e.target, e.source, e.kind)
+                    if why:
+                        pred = Unscorable(e.target, e.source, e.kind, why)
                     status = {"accept": "accepted", "reject": "rejected"}.get(en.action)
                     if status is None:  # an applied measurement: fixed only if FACT scored it better
-                        better = self._improves(k, pred, np.asarray(T, dtype=np.float64))
+                        better = self._improves(k, _verdict(pred)[0], np.asarray(T, dtype=np.float64))
                         status = "fixed" if better or en.note == "gt" else "changed"
                     changes[k] = (np.asarray(T, dtype=np.float64), pred, status, axis)
                 self._commit(en.action, changes, en.client, en.note)
@@ -697,7 +737,6 @@ class Review:
         finally:
             self._replaying = False
         self._seq = max([self._seq, *(en.seq for en in entries)])
-        self.affected.clear()
 
 
 def _probs(p: EdgePrediction | None) -> list[float] | None:

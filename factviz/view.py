@@ -11,9 +11,11 @@ import time
 
 import numpy as np
 
+from fact.errors import INSUFFICIENT
 from fact.geometry import N_CLASSES, class_label
 from fact.predict import EdgePrediction
 from factviz.draw import (
+    INSUFFICIENT_COLOR,
     REJECTED_COLOR,
     SELECTED_COLOR,
     SUSPECT_COLOR,
@@ -43,7 +45,7 @@ def queue_label(rank: int, k: int, review) -> str:
     """One line of the queue: rank, edge, kind, class, P(>=I3), entropy, status."""
     s = review.states[k]
     p = s.prediction
-    score = "unscored" if p is None else f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}"
+    score = f"I{p.predicted_class} P(≥I3) {p.p_bad:.2f} H {p.entropy:.2f}" if p else _cell(s)
     still = ", still flagged" if s.still_flagged else ""
     status = "" if s.status == "unreviewed" else f" [{s.status}{still}]"
     evidence = "".join(f" ⚠{f}" for f in review.flags(k) if f != "fact")
@@ -250,6 +252,7 @@ class ClientView:
         )
         radius = np.maximum(radius, 2.5 * AXES_RADIUS_M)  # the poses' red x axes stay inside the tubes
         colours = np.array([REJECTED_COLOR if not states[k].active else SUSPECT_COLOR if self.review.fact_blind(k)
+                            else INSUFFICIENT_COLOR if states[k].unscorable
                             else class_color(_cls(states[k].prediction)) for k in ks], np.uint8)  # fmt: skip
         wxyz, p, s = edge_instances(starts, ends, radius)
         if not self.visible_edges:
@@ -303,7 +306,7 @@ class ClientView:
         n_flagged = sum(1 for k in q if flagged(r.states[k].prediction))
         n_other = sum(1 for k in q if r.flags(k) and not flagged(r.states[k].prediction))
         rows = [f"| {n + 1} | {r.states[k].edge.target}→{r.states[k].edge.source} | {r.states[k].edge.kind} | "
-                f"{_cell(r.states[k].prediction)} | {' '.join(f for f in r.flags(k) if f != 'fact')} | "
+                f"{_cell(r.states[k])} | {' '.join(f for f in r.flags(k) if f != 'fact')} | "
                 f"{r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
         self.queue_md.content = (
             f"{len(q)} edges through the filters, {n_flagged} flagged by FACT (I3–I4) and {n_other} by the graph's "
@@ -392,5 +395,9 @@ def _cls(p: EdgePrediction | None) -> int | None:
     return None if p is None else p.predicted_class
 
 
-def _cell(p: EdgePrediction | None) -> str:
-    return "unscored" if p is None else f"I{p.predicted_class} · {p.p_bad:.2f} · {p.entropy:.2f}"
+def _cell(s) -> str:
+    """The queue's class cell of an edge state."""
+    p = s.prediction
+    if p is None:
+        return INSUFFICIENT if s.unscorable else "unscored"
+    return f"I{p.predicted_class} · {p.p_bad:.2f} · {p.entropy:.2f}"

@@ -17,7 +17,6 @@ from fact.mapping.evidence import (
     map_disagreement,
     motion_model_guess,
     registration_drift,
-    scan_times,
 )
 from fact.mapping.posegraph import rechain
 from fact.sensors import HDL64E
@@ -109,9 +108,8 @@ def test_rate_fallback_when_there_are_no_timestamps():
     fallback = kinematic_evidence(scene_of(poses, None))
     assert all(e.time_source == "rate" and e.dt == pytest.approx(0.1) for e in fallback)
     assert all(a.speed == pytest.approx(2 * b.speed) for a, b in zip(fallback, with_times))
-    assert scan_times(scene_of(poses, None, sensor=replace(SENSOR, rate_hz=0.0))) is None
-    none = scene_of(poses, None, sensor=replace(SENSOR, rate_hz=0.0))
-    assert kinematic_evidence(none) == [None] * len(none.edges) and motion_model_guess(none, 3) is None
+    with pytest.raises(FactError, match="rate_hz must be positive"):  # a sensor always has a rate to fall back on
+        replace(SENSOR, rate_hz=0.0)
 
 
 def test_loops_and_edges_without_time_get_none():

@@ -88,7 +88,7 @@ def _die(k):
 
 
 def test_a_dead_feature_worker_fails_the_prediction_instead_of_hanging(weights, scene, monkeypatch):
-    monkeypatch.setattr(predict_module, "_features_job", _die)  # the forked workers inherit the patch
+    monkeypatch.setattr(predict_module, "_features_or_reason", _die)  # the forked workers inherit the patch
     outcome = []
 
     def run():

@@ -117,7 +117,8 @@ def test_the_report_has_one_row_per_edge(reviewed, tmp_path):
         rows = list(reader)
     probs = [f"p{c}_{w}" for w in ("before", "after") for c in range(5)]
     expected = ["edge", "target", "source", "kind", "status", "action", "change_m", "change_deg", "class_before",
-                "expected_error_before_m", "class_after", "expected_error_after_m", "true_epsilon_before_m",
+                "expected_error_before_m", "class_after", "expected_error_after_m", "unscorable_before",
+                "unscorable_after", "true_epsilon_before_m",
                 "true_class_before", "true_epsilon_after_m", "true_class_after"]  # fmt: skip
     assert sorted(reader.fieldnames) == sorted(expected + probs)
     assert len(rows) == len(reviewed) == N
@@ -134,8 +135,24 @@ def test_the_report_has_one_row_per_edge(reviewed, tmp_path):
     assert len(doc["edges"]) == N and doc["edges"][BAD]["probabilities_before"][4] == pytest.approx(0.9)
     s = doc["summary"]
     assert s["status"] == {"unreviewed": 3, "accepted": 1, "fixed": 1, "changed": 0, "rejected": 1}
-    assert s["classes_before"] == {"I0": 4, "I1": 0, "I2": 0, "I3": 0, "I4": 2, "unscored": 0}
-    assert s["classes_after"] == {"I0": 5, "I1": 0, "I2": 0, "I3": 0, "I4": 0, "unscored": 0}  # the loop is out
+    assert s["classes_before"] == {
+        "I0": 4,
+        "I1": 0,
+        "I2": 0,
+        "I3": 0,
+        "I4": 2,
+        "unscored": 0,
+        "insufficient overlap": 0,
+    }
+    assert s["classes_after"] == {
+        "I0": 5,
+        "I1": 0,
+        "I2": 0,
+        "I3": 0,
+        "I4": 0,
+        "unscored": 0,
+        "insufficient overlap": 0,
+    }  # the loop is out
     assert s["true_classes_after"]["I0"] == 5 and s["model"] is None
     assert s["ate_after"]["rmse"] < 1e-9 < 0.1 < s["ate_before"]["rmse"]  # corrected poses are the truth
     assert s["rpe_after"]["trans_rmse_m"] < 1e-9 < s["rpe_before"]["trans_rmse_m"]

@@ -132,6 +132,7 @@ def test_journal_replay_resumes_exactly(tmp_path):
     again = Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
     assert [x.status for x in again.states] == [x.status for x in r.states]
     assert np.array_equal(again.poses, r.poses)
+    assert again.affected == r.affected and again.affected  # the re-scoring they await resumes on open
     assert not again.can_redo and again.can_undo
     again.undo()
     assert again.states[6].status == "unreviewed" and again.states[len(r) - 1].status == "unreviewed"

@@ -273,6 +273,40 @@ def test_review_a_scene_in_the_browser(browser, tiny_scene):
     (ARTIFACTS / "timings_tiny.json").write_text(json.dumps(times, indent=1))  # measured, not asserted
 
 
+def test_a_tab_reconnects_after_a_restart_and_scoring_resumes(browser, tiny_scene, tmp_path):
+    """Stopped (SIGTERM) while it scores the scene, the server has written the chunks it finished; restarted on
+    the same port, it scores only the rest, and the tab left open reconnects by itself and shows the scores."""
+    root = tmp_path / "tiny"
+    shutil.copytree(tiny_scene, root, ignore=shutil.ignore_patterns("predictions.json", "corrections.jsonl*", "export"))
+    first = Server(root, tmp_path / "first.log")
+    page = open_page(browser, first.url)
+    log = []
+    page.on("console", lambda m: log.append(m.text))
+    try:
+        wait_until(lambda: (root / "predictions.json").exists(), 300, "the first chunk of scores")
+        t = time.perf_counter()
+        first.stop()
+        assert time.perf_counter() - t < 5 and first.proc.returncode == 0
+        log.clear()
+    finally:
+        first.stop()
+    rows = json.loads((root / "predictions.json").read_text())["edges"]
+    left = sum(r.get("error") == "unscored" for r in rows)
+    assert 0 < left < len(rows)
+    second = Server(root, tmp_path / "second.log", port=first.port)
+    try:
+        assert f"{left} unscored" in second.text()
+        second.wait_time("predict_scene", timeout=300)
+        wait_until(lambda: any(m.startswith("Connected!") for m in log), 60, "the open tab to reconnect")
+        page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=60_000)
+        wait_until(lambda: page.locator("td", has_text=re.compile("^unscored$")).count() == 0, 30, "every row scored")
+        assert not any(r.get("error") for r in json.loads((root / "predictions.json").read_text())["edges"])
+        _shot(page, "viewer_after_restart.png")
+    finally:
+        second.stop()
+        page.close()
+
+
 def test_demo_scene_screenshots_and_times(browser, demo_scene, tmp_path):
     """The docs' screenshots and the times on the demo scene (180 scans, predictions)."""
     ARTIFACTS.mkdir(exist_ok=True)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from fact.errors import FactError
+from fact.errors import InsufficientOverlap
 
 HPR_EXPONENT = 2.75  # R = 10**HPR_EXPONENT * max distance to the viewpoint
 SCORE_CONSTANT = 0.5  # normalised score when all nu of a hull are equal
@@ -64,12 +64,17 @@ def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, exponent: fl
     n_all = len(points)
     usable = np.flatnonzero(np.linalg.norm(np.asarray(points, np.float64) - viewpoint, axis=1) > 1e-9)
     if len(usable) < 3:
-        raise FactError(f"hidden point removal needs at least 3 points away from the viewpoint, got {len(usable)}")
+        raise InsufficientOverlap(
+            f"hidden point removal needs at least 3 points away from the viewpoint, got {len(usable)}"
+        )
     flipped = np.vstack([spherical_flip(points[usable], viewpoint, exponent), np.zeros((1, 3))])
     try:
         hull = ConvexHull(flipped)
     except (QhullError, ValueError) as exc:
-        raise FactError(f"hidden point removal failed on {n_all} points: {str(exc).splitlines()[0]}") from None
+        raise InsufficientOverlap(
+            f"the {n_all} points lie on one line or plane with the viewpoint (hidden point "
+            f"removal: {str(exc).splitlines()[0]})"
+        ) from None
     apex = len(usable)  # the viewpoint's row in ``flipped``
     tri = hull.simplices.astype(np.int64)
     e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from fact.errors import FactError
+from fact.errors import FactError, InsufficientOverlap
 from fact.features.covisibility import HPR_EXPONENT, PairVisibility, pair_covisibility
 from fact.features.local import (
     FEATURE_INDEX,
@@ -95,7 +95,8 @@ def align_pair(
         pts = np.asarray(pts)
         if pts.ndim != 2 or pts.shape[1] < 3:
             raise FactError(f"points must be (N,3), got {pts.shape}")
-        k = np.flatnonzero(np.linalg.norm(pts[:, :3].astype(np.float64), axis=1) >= sensor.min_range_m)
+        d = np.linalg.norm(pts[:, :3].astype(np.float64), axis=1)
+        k = np.flatnonzero(np.isfinite(d) & (d >= sensor.min_range_m))
         if max_points is not None and len(k) > max_points:
             k = np.sort(np.random.default_rng(len(k)).choice(k, max_points, replace=False))
         kept.append(k)
@@ -107,13 +108,23 @@ def align_pair(
     return AlignedPair(p0, p1, kept[0], kept[1], np.zeros(3), T[:3, 3].copy())
 
 
+def check_overlap(vis: PairVisibility, pair: AlignedPair, max_range_m: float, min_covisible: int) -> None:
+    """InsufficientOverlap where a cloud has fewer than ``min_covisible`` co-visible points that the other sensor
+    could also have measured (within its max range; HPR alone knows no range)."""
+    n = [int((m & (np.linalg.norm(p - c, axis=1) <= max_range_m)).sum())
+         for m, p, c in ((vis.mask0, pair.p0, pair.c1), (vis.mask1, pair.p1, pair.c0))]  # fmt: skip
+    if min(n) < max(min_covisible, 1):
+        raise InsufficientOverlap(f"{n[0]} co-visible points in the target and {n[1]} in the source "
+                                  f"(FACT needs {max(min_covisible, 1)} in each)")  # fmt: skip
+
+
 def sample_covisible(
     vis: PairVisibility, pair: AlignedPair, n_samples: int, rng: np.random.Generator, workers: int = 2
 ) -> list[np.ndarray]:
     """FPS of n_samples co-visible points per cloud (random start); indices into the kept points."""
     covs = [np.flatnonzero(vis.mask0), np.flatnonzero(vis.mask1)]
     if min(len(c) for c in covs) == 0:
-        raise FactError("a cloud of the pair has no co-visible points")
+        raise InsufficientOverlap("a cloud of the pair has no co-visible points")
     starts = [int(rng.integers(len(c))) for c in covs]
     jobs = [(pts[c], s) for pts, c, s in zip((pair.p0, pair.p1), covs, starts)]
     with ThreadPoolExecutor(max(1, min(workers, 2))) as ex:
@@ -151,6 +162,7 @@ def extract_pair_features(
     seed: int | np.random.Generator = 0,
     sinkhorn_max_points: int | None = None,
     max_points: int | None = None,
+    min_covisible: int = 1,
     sinkhorn_precision: Literal["float32", "float64"] = "float32",
     blur: float = 0.05,
     scaling: float = 0.5,
@@ -160,7 +172,9 @@ def extract_pair_features(
     """Features of a registered pair: target P0 and source P1 in their own sensor frames, estimate T_0_1.
 
     ``sinkhorn_max_points`` caps each side of a Sinkhorn neighbourhood by a seeded random subset
-    (None: exact); ``max_points`` caps each cloud (see align_pair; None: every point).
+    (None: exact); ``max_points`` caps each cloud (see align_pair; None: every point). A pair with fewer than
+    ``min_covisible`` co-visible points in a cloud (check_overlap), or whose points lie on one plane or line with a viewpoint,
+    raises InsufficientOverlap; points with non-finite coordinates are dropped like those within min range.
     ``sinkhorn_precision="float64"`` reproduces geomloss in double precision (float32
     differs by ~1e-6 relative). ``workers`` threads share the work. Deterministic for a fixed seed.
     """
@@ -181,6 +195,7 @@ def extract_pair_features(
     p1_own = np.asarray(source_pts, np.float64)[pair.kept1, :3]
     vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, p1_own=p1_own, exponent=hpr_exponent, workers=workers)
     lap("covisibility")
+    check_overlap(vis, pair, sensor.max_range_m, min_covisible)
     s0, s1 = sample_covisible(vis, pair, n_samples, rng, workers)
     lap("fps")
 
