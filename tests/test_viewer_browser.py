@@ -297,7 +297,9 @@ def test_a_tab_reconnects_after_a_restart_and_scoring_resumes(browser, tiny_scen
     try:
         assert f"{left} unscored" in second.text()
         second.wait_time("predict_scene", timeout=300)
-        wait_until(lambda: any(m.startswith("Connected!") for m in log), 60, "the open tab to reconnect")
+        # playwright hands the page's events over only while it is called: wait in the page
+        wait_until(lambda: page.wait_for_timeout(200) or any(m.startswith("Connected!") for m in log), 60,
+                   "the open tab to reconnect")  # fmt: skip
         page.get_by_text("Scoring edges").wait_for(state="hidden", timeout=60_000)
         wait_until(lambda: page.locator("td", has_text=re.compile("^unscored$")).count() == 0, 30, "every row scored")
         assert not any(r.get("error") for r in json.loads((root / "predictions.json").read_text())["edges"])
