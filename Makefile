@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer eval-repair
+.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer eval-repair load-viewer
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -75,6 +75,12 @@ eval: $(STAMP)
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
 bench-viewer: $(STAMP) browser-deps
 	$(PY) scripts/bench_viewer.py --json bench_viewer.json
+
+# The viewer under load: four headless chromium clients doing random select / snap / re-register / apply / undo /
+# redo on the tiny scene for five minutes; latencies, errors, memory growth and the journal's replay in a table,
+# everything in load_viewer.json (fails on an error, 20 % memory growth or a replay that differs).
+load-viewer: $(STAMP) browser-deps
+	$(PY) scripts/load_viewer.py --duration 300 --json load_viewer.json
 
 # What the product's repair does, scored against ground truth, on the demo scene (simulated and scored into the
 # cache first, as `make demo`): reports/repair/demo.json and demo.png (reports/README.md says what they hold).

@@ -104,8 +104,24 @@ def eval_repair_cmd(
         typer.echo(f"wrote {paths[0]} and {paths[1]}")
 
 
+def _limit_malloc_arenas(n: int = 2) -> None:
+    """At most n glibc malloc arenas (unless MALLOC_ARENA_MAX is set; nothing off glibc). The viewer scores and
+    registers in short-lived threads, and glibc's default (8 arenas per core) kept what they freed: under 4 busy
+    tabs the server's RSS grew 26-39 % in 4-5 minutes, under 10 % with 2 arenas (scripts/load_viewer.py)."""
+    import ctypes
+    import os
+
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return
+    try:
+        ctypes.CDLL("libc.so.6").mallopt(-8, n)  # M_ARENA_MAX (malloc.h)
+    except (OSError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> None:
     """Entry point of the `factviz` command; a first argument that is no command is a scene for `open`."""
+    _limit_malloc_arenas()  # before the server's threads start
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and not argv[0].startswith("-") and argv[0] not in typer.main.get_command(app).commands:
         argv.insert(0, "open")

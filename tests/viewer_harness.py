@@ -100,9 +100,9 @@ def launch_chromium(playwright: Any) -> Any:
     return playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
 
 
-def open_page(browser: Any, url: str, downloads: bool = False) -> Any:
-    """A new tab on the viewer, once its canvas and its GUI (the header) are there."""
-    page = browser.new_page(viewport={"width": 1600, "height": 1000}, accept_downloads=downloads)
+def open_page(browser: Any, url: str, downloads: bool = False, size: tuple[int, int] = (1600, 1000)) -> Any:
+    """A new tab on the viewer (``size``: its viewport), once its canvas and its GUI (the header) are there."""
+    page = browser.new_page(viewport={"width": size[0], "height": size[1]}, accept_downloads=downloads)
     page.goto(url)
     page.wait_for_selector("canvas", timeout=60_000)
     page.get_by_text("FACT review").wait_for(timeout=60_000)
