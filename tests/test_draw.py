@@ -44,7 +44,12 @@ def test_legend_gives_every_class_bound_in_metres():
     text = legend_html()
     for b in CLASS_BOUNDS_M:
         assert f"{b:.2f}" in text
-    assert "I4 [0.50, inf) m" in text and "unscored" in text and "evidence beyond FACT" in text and "insufficient overlap" in text
+    assert (
+        "I4 [0.50, inf) m" in text
+        and "unscored" in text
+        and "evidence beyond FACT" in text
+        and "insufficient overlap" in text
+    )
 
 
 def test_voxel_downsample_keeps_the_extent_and_one_point_per_voxel():
