@@ -179,7 +179,7 @@ class ViewerApp:
                     self.check_open()
                     self.progress("Scoring edges", a + done, len(todo))
 
-                edges = [self.review.states[k].edge for k in ks]
+                edges = [self.review.scene.edges[k] for k in ks]  # the measurements (an edited edge keeps its own)
                 preds = predict_scene(self.review.scene, self.review.predictor, edges=edges, progress=False,
                                       callback=step)  # fmt: skip
                 self.review.set_predictions(preds, ks)

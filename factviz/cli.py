@@ -50,12 +50,14 @@ def demo(
     port: int = PORT,
     no_viewer: bool = typer.Option(False, "--no-viewer", help="prepare the demo scene and exit"),
 ) -> None:
-    """Simulate the demo scene on first run and score its edges (both cached), then open it."""
+    """Simulate the demo scene on first run (cached), then open it: the viewer scores its edges in the background
+    (also cached); with --no-viewer they are scored here."""
     from factviz.demo import prepare_demo
 
-    root = prepare_demo(cache)
+    root = prepare_demo(cache, score=no_viewer)
     typer.echo(f"demo scene ready: {root}")
-    typer.echo(f"predictions: {root / 'predictions.json'}")
+    if no_viewer:
+        typer.echo(f"predictions: {root / 'predictions.json'}")
     if not no_viewer:
         from factviz.app import serve
 

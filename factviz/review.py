@@ -616,19 +616,20 @@ class Review:
         return done
 
     def set_predictions(self, preds: list[Scored], indices: list[int] | None = None) -> None:
-        """Scores of the measurements of edges ``indices`` (default all); writes predictions.json while nothing is
-        edited (edges not scored yet are "unscored" there: the next open scores them)."""
+        """Scores of the scene's measurements of edges ``indices`` (default all); an edge the expert changed keeps
+        its own score. Writes predictions.json (edges not scored yet are "unscored" there: the next open scores
+        them)."""
         from fact.predict import predictions_json, write_predictions
 
         with self.lock:
             for k, p in zip(range(len(self.states)) if indices is None else indices, preds, strict=True):
                 s = self.states[k]
-                if s.status == "unreviewed":
+                if s.status == "unreviewed" or (s.verdict is None and np.array_equal(s.edge.T, self.scene.edges[k].T)):
                     s.prediction, s.unscorable = _verdict(p)
                 if self.original[k].verdict is None:
                     self.original[k].prediction, self.original[k].unscorable = _verdict(p)
             verdicts = [s.verdict for s in self.original]
-        if self.root is not None and self.predictor is not None and not any(s.revision for s in self.states):
+        if self.root is not None and self.predictor is not None:
             write_predictions(
                 self.root / "predictions.json",
                 predictions_json(self.predictor.name, verdicts, self.scene, model_id=self.predictor.model_id),
@@ -725,6 +726,8 @@ class Review:
                                         self.journal.path if self.journal else None, n)  # fmt: skip
                     e = self.states[k].edge
                     pred = None if probs is None else summarise(probs, e.target, e.source, e.kind)
+                    if probs is None and en.action in ("accept", "reject"):  # made before its score: T is as it was
+                        pred = self.states[k].verdict
                     if why:
                         pred = Unscorable(e.target, e.source, e.kind, why)
                     status = {"accept": "accepted", "reject": "rejected"}.get(en.action)

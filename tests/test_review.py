@@ -236,3 +236,23 @@ def test_the_history_buttons_say_whose_edit_they_take_back():
     assert _describe(Entry(5, "accept", [(1, 2)], client="tab-1@2026-12-21T09:00:00"), tab).endswith(
         "(an earlier session)"
     )
+
+
+def test_scores_arriving_in_chunks_are_written_as_they_come(tmp_path):
+    from types import SimpleNamespace
+
+    from fact.io.scene import load_scene
+
+    scene = _scene()
+    root = save_scene(scene, tmp_path / "s")
+    r = Review(load_scene(root), root=root, predictor=SimpleNamespace(name="m", model_id="abc"))
+    preds = _preds(scene)
+    r.set_predictions(preds[:4], [0, 1, 2, 3])
+    rows = json.loads((root / "predictions.json").read_text())["edges"]
+    assert ["probabilities" in x for x in rows] == [True] * 4 + [False] * (len(r) - 4)
+    assert r.unscored == list(range(4, len(r)))  # what a stopped viewer scores on the next open
+    r.accept(5)  # accepted before its score arrived: it keeps its status and gets the score of its measurement
+    r.set_predictions(preds[4:], list(range(4, len(r))))
+    assert all("probabilities" in x for x in json.loads((root / "predictions.json").read_text())["edges"])
+    assert r.states[5].status == "accepted" and r.states[5].prediction == preds[5] and r.unscored == []
+    assert Review.open(root).unscored == []
