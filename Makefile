@@ -41,7 +41,7 @@ browser-deps:
 
 # The browser tests build what they drive (the tiny scene; the demo scene into the cache, as `make demo`).
 test-browser: $(STAMP) browser-deps
-	$(PY) -m pytest -q -m browser
+	$(PY) -m pytest -q -m "browser and not slow"
 
 test-slow: $(STAMP) browser-deps
 	$(PY) -m pytest -q -m "slow or browser"
