@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -15,6 +17,22 @@ class FactError(Exception):
         if path is not None:
             where = f"{path}:{line}: " if line is not None else f"{path}: "
         super().__init__(where + message)
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (other libraries' errors run over several)."""
+    return str(exc).partition("\n")[0]
+
+
+@contextmanager
+def naming(path: str | Path) -> Iterator[None]:
+    """FactErrors raised inside that name no file name ``path``: what was read from it was wrong."""
+    try:
+        yield
+    except FactError as exc:
+        if exc.path is not None:
+            raise
+        raise FactError(str(exc), path) from None
 
 
 class FactWarning(UserWarning):

@@ -78,6 +78,10 @@ class Unscorable:
     kind: str
     reason: str
 
+    @classmethod
+    def of(cls, edge: Edge, reason: str) -> Unscorable:
+        return cls(edge.target, edge.source, edge.kind, reason)
+
 
 class Predictor:
     """A loaded model that scores pairs; keep one and call it after every edit (no reload).
@@ -192,7 +196,7 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
             if isinstance(f, PairFeatures):
                 pending.append((k, f, drift))
             elif f is not None:
-                out[k] = Unscorable(edges[k].target, edges[k].source, edges[k].kind, f)
+                out[k] = Unscorable.of(edges[k], f)
             if len(pending) >= batch:
                 flush()
             bar.update()

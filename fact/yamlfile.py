@@ -7,7 +7,7 @@ from pathlib import Path
 import pydantic
 import yaml
 
-from fact.errors import FactError
+from fact.errors import FactError, first_line
 
 # The safe loader; libyaml's where installed: the pure-Python one takes minutes over deeply nested brackets.
 LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -22,7 +22,7 @@ def read_mapping(path: str | Path, what: str) -> dict:
         data = yaml.load(path.read_bytes(), Loader=LOADER)  # bytes: the reader's own error for text not UTF-8
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
-        problem = getattr(exc, "problem", None) or str(exc).partition("\n")[0]
+        problem = getattr(exc, "problem", None) or first_line(exc)
         raise FactError(f"unreadable YAML: {problem}", path, None if mark is None else mark.line + 1) from None
     except RecursionError:
         raise FactError("unreadable YAML: nested too deeply", path) from None

@@ -57,6 +57,12 @@ class Entry:
     def to_json(self) -> str:
         return json.dumps(asdict(self), separators=(",", ":"))
 
+    @property
+    def edges_text(self) -> str:
+        """Its edges for a person: "3-4, 7-8, 9-10 and 2 more"."""
+        more = f" and {len(self.edges) - 3} more" if len(self.edges) > 3 else ""
+        return ", ".join(f"{a}-{b}" for a, b in self.edges[:3]) + more
+
 
 def matrix(T: np.ndarray | None) -> list[list[float]] | None:
     """A 4x4 pose as nested lists (full float precision through JSON)."""

@@ -237,9 +237,8 @@ class PairPanel:
         still = " · still flagged" if s.still_flagged else ""
         self.header_md.content = (f"**Edge {e.target}→{e.source}** · {e.kind} · {s.status}{still} · "
                                   f"revision {s.revision}")  # fmt: skip
-        none = f": {INSUFFICIENT}" if s.unscorable else ": unscored"
         self.probs_html.content = probability_bars_html(p.probabilities if p else [0.0] * 5,
-                                                        title="P(class) of its measurement" + ("" if p else none))  # fmt: skip
+                                                        title="P(class) of its measurement" + ("" if p else f": {s.verdict_label}"))  # fmt: skip
         lines = []
         if s.unscorable:
             lines.append(f"**{INSUFFICIENT.capitalize()}**: {s.unscorable}. FACT does not judge this pair; its "

@@ -11,7 +11,6 @@ its current state; true epsilon and ATE/RPE need ground truth.
 from __future__ import annotations
 
 import csv
-import itertools
 import json
 import math
 from dataclasses import replace
@@ -71,12 +70,11 @@ def edge_rows(review: Review) -> list[dict]:
     return rows
 
 
-def _class_counts(classes, unscorable=None) -> dict[str, int]:
-    """Edges per class, unscored and (with ``unscorable``, parallel reasons) of insufficient overlap."""
+def _class_counts(labels) -> dict[str, int]:
+    """Edges per verdict label ("I<class>", unscored, insufficient overlap: EdgeState.verdict_label)."""
     counts = {f"I{c}": 0 for c in range(N_CLASSES)} | {"unscored": 0, INSUFFICIENT: 0}
-    for c, why in zip(classes, unscorable or itertools.repeat("")):
-        key = INSUFFICIENT if why else "unscored" if c is None else f"I{c}"
-        counts[key] += 1
+    for label in labels:
+        counts[label] += 1
     return counts
 
 
@@ -89,13 +87,13 @@ def summary(review: Review, *, rows: list[dict] | None = None) -> dict:
         "model": review.model_name or None,
         "edges": len(rows),
         "status": {s: sum(r["status"] == s for r in rows) for s in STATUSES},
-        "classes_before": _class_counts([r["class_before"] for r in rows], [r["unscorable_before"] for r in rows]),
-        "classes_after": _class_counts([r["class_after"] for r in active], [r["unscorable_after"] for r in active]),
+        "classes_before": _class_counts(s.verdict_label for s in review.original),
+        "classes_after": _class_counts(s.verdict_label for s in review.states if s.active),
     }
     gt = review.scene.gt_poses
     if gt is not None:
-        out["true_classes_before"] = _class_counts(r["true_class_before"] for r in rows)
-        out["true_classes_after"] = _class_counts(r["true_class_after"] for r in active)
+        out["true_classes_before"] = _class_counts(f"I{r['true_class_before']}" for r in rows)
+        out["true_classes_after"] = _class_counts(f"I{r['true_class_after']}" for r in active)
         if len(gt) >= 2:
             for when, poses in (("before", review.scene.poses), ("after", review.poses)):
                 out[f"ate_{when}"] = ate(poses, gt)

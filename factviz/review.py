@@ -69,8 +69,14 @@ class EdgeState:
     @property
     def verdict(self) -> Scored:
         """FACT's verdict on the measurement: its prediction, Unscorable, or None (not scored yet)."""
-        e = self.edge
-        return Unscorable(e.target, e.source, e.kind, self.unscorable) if self.unscorable else self.prediction
+        return Unscorable.of(self.edge, self.unscorable) if self.unscorable else self.prediction
+
+    @property
+    def verdict_label(self) -> str:
+        """The verdict in a word: "I<class>", "insufficient overlap" or "unscored"."""
+        if self.prediction is not None:
+            return f"I{self.prediction.predicted_class}"
+        return INSUFFICIENT if self.unscorable else "unscored"
 
     @property
     def expert(self) -> bool:
@@ -140,7 +146,7 @@ def _row_verdict(r: dict, e: Edge) -> Scored:
     if "probabilities" in r:
         return replace(summarise(r["probabilities"], e.target, e.source, e.kind), drift_m=r.get("drift_m"))
     if r.get("error") == INSUFFICIENT:
-        return Unscorable(e.target, e.source, e.kind, str(r.get("reason", "")))
+        return Unscorable.of(e, str(r.get("reason", "")))
     return None
 
 
@@ -335,7 +341,7 @@ class Review:
             probs, feats = self.predictor.score_pair(self.scene.scans[e.target].points, self.scene.scans[e.source].points,
                                                      T, self.scene.sensor)  # fmt: skip
         except InsufficientOverlap as exc:
-            return Unscorable(e.target, e.source, e.kind, str(exc)), None, f"{INSUFFICIENT}: {exc}"
+            return Unscorable.of(e, str(exc)), None, f"{INSUFFICIENT}: {exc}"
         except FactError as exc:  # e.g. nothing co-visible: the proposal stays unscored
             return None, None, str(exc)
         return summarise(probs, e.target, e.source, e.kind), feats, ""
@@ -438,11 +444,8 @@ class Review:
                 raise NoImprovement(f"{what} ({_describe(self.states[k].prediction)} now, "
                                     f"{_describe(proposal.prediction)} proposed): confirm to apply it anyway")  # fmt: skip
             status = "fixed" if better else "changed"
-            e = self.states[k].edge
             verdict = (
-                Unscorable(e.target, e.source, e.kind, proposal.unscorable)
-                if proposal.unscorable
-                else proposal.prediction
+                Unscorable.of(self.states[k].edge, proposal.unscorable) if proposal.unscorable else proposal.prediction
             )
             change = (proposal.T, verdict, status, proposal.weak_axis)
             return self._commit(proposal.action, {k: change}, client, note=proposal.method)
@@ -583,9 +586,8 @@ class Review:
         return stack.pop()
 
     def _reverting(self, action: str, of: Entry, client: str) -> Entry:
-        edges = ", ".join(f"{a}-{b}" for a, b in of.edges[:3]) + (" ..." if len(of.edges) > 3 else "")
         return Entry(self._next_seq(), action, list(of.edges), client=client, reverts=of.seq,
-                     note=f"{action} of {of.action} #{of.seq}" + (f" ({edges})" if edges else ""))  # fmt: skip
+                     note=f"{action} of {of.action} #{of.seq}" + (f" ({of.edges_text})" if of.edges else ""))  # fmt: skip
 
     # ---- background re-scoring -------------------------------------------------------------------
     def rescore_affected(
@@ -729,7 +731,7 @@ class Review:
                     if probs is None and en.action in ("accept", "reject"):  # made before its score: T is as it was
                         pred = self.states[k].verdict
                     if why:
-                        pred = Unscorable(e.target, e.source, e.kind, why)
+                        pred = Unscorable.of(e, why)
                     status = {"accept": "accepted", "reject": "rejected"}.get(en.action)
                     if status is None:  # an applied measurement: fixed only if FACT scored it better
                         better = self._improves(k, _verdict(pred)[0], np.asarray(T, dtype=np.float64))

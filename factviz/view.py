@@ -11,7 +11,6 @@ import time
 
 import numpy as np
 
-from fact.errors import INSUFFICIENT
 from fact.geometry import N_CLASSES, class_label
 from fact.predict import EdgePrediction
 from factviz.draw import (
@@ -101,12 +100,9 @@ class ClientView:
             self.next_btn = gui.add_button("Next edge", hint="hotkey N", icon="arrow-right")
             self.prev_btn.on_click(lambda e: self.step(-1))
             self.next_btn.on_click(lambda e: self.step(+1))
-            self.undo_btn = gui.add_button(
-                "Undo", hint="Ctrl+Z", icon="arrow-back-up", disabled=not self.review.can_undo
-            )
-            self.redo_btn = gui.add_button("Redo", hint="Ctrl+Shift+Z", icon="arrow-forward-up",
-                                           disabled=not self.review.can_redo)  # fmt: skip
-            self._update_history_buttons()
+            self.undo_btn = gui.add_button("Undo", icon="arrow-back-up")
+            self.redo_btn = gui.add_button("Redo", icon="arrow-forward-up")
+            self._update_history_buttons()  # enabled, and their hints, from the shared history
             self.undo_btn.on_click(lambda e: self.history("undo"))
             self.redo_btn.on_click(lambda e: self.history("redo"))
         self.show_progress(self.app.progress_state)
@@ -379,8 +375,6 @@ class ClientView:
 
 def _describe(entry, cid: str) -> str:
     """An entry for a person: its action and edges, and whose it was (this tab, another, or an earlier session)."""
-    more = f" and {len(entry.edges) - 3} more" if len(entry.edges) > 3 else ""
-    edges = ", ".join(f"{a}-{b}" for a, b in entry.edges[:3]) + more
     run = cid.partition("@")[2]
     if entry.client == cid:
         who = "this tab"
@@ -388,7 +382,7 @@ def _describe(entry, cid: str) -> str:
         who = f"another tab, {entry.client.partition('@')[0]}"
     else:
         who = "an earlier session"
-    return " ".join(x for x in (entry.action, edges, f"({who})") if x)
+    return " ".join(x for x in (entry.action, entry.edges_text, f"({who})") if x)
 
 
 def _cls(p: EdgePrediction | None) -> int | None:
@@ -398,6 +392,4 @@ def _cls(p: EdgePrediction | None) -> int | None:
 def _cell(s) -> str:
     """The queue's class cell of an edge state."""
     p = s.prediction
-    if p is None:
-        return INSUFFICIENT if s.unscorable else "unscored"
-    return f"I{p.predicted_class} · {p.p_bad:.2f} · {p.entropy:.2f}"
+    return s.verdict_label if p is None else f"I{p.predicted_class} · {p.p_bad:.2f} · {p.entropy:.2f}"

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from fact.errors import InsufficientOverlap
+from fact.errors import InsufficientOverlap, first_line
 
 HPR_EXPONENT = 2.75  # R = 10**HPR_EXPONENT * max distance to the viewpoint
 SCORE_CONSTANT = 0.5  # normalised score when all nu of a hull are equal
@@ -72,8 +72,7 @@ def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, exponent: fl
         hull = ConvexHull(flipped)
     except (QhullError, ValueError) as exc:
         raise InsufficientOverlap(
-            f"the {n_all} points lie on one line or plane with the viewpoint (hidden point "
-            f"removal: {str(exc).splitlines()[0]})"
+            f"the {n_all} points lie on one line or plane with the viewpoint (hidden point removal: {first_line(exc)})"
         ) from None
     apex = len(usable)  # the viewpoint's row in ``flipped``
     tri = hull.simplices.astype(np.int64)

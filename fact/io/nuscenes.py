@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import FactError, naming
 from fact.geometry import from_quat
 from fact.io.assemble import frame_indices, scene_from_files
 from fact.io.importers import Option
@@ -116,28 +116,25 @@ def import_nuscenes(
     if odometry is None and not use_gt_as_estimate:
         raise FactError("nuScenes import needs odometry for estimated poses (or use_gt_as_estimate)")
     tables = {name: load_table(dataroot, version, name) for name in TABLES}
-    try:
-        recs = lidar_records(tables, scene_name, sweeps)
-        if not recs:
-            raise FactError(f"scene {scene_name!r} has no {CHANNEL} sample_data", dataroot / version)
-        recs = [recs[i] for i in frame_indices(len(recs), first, last, step)]
-        ego = {e["token"]: e for e in tables["ego_pose"]}
-        cal = {c["token"]: c for c in tables["calibrated_sensor"]}
-        sample_data = dataroot / version / "sample_data.json"
+    with naming(dataroot / version):  # what the tables hold: errors name them
         try:
-            pairs = [(ego[r["ego_pose_token"]], cal[r["calibrated_sensor_token"]]) for r in recs]
-        except KeyError as exc:
-            raise FactError(f"sample_data refers to a missing record {exc}", sample_data) from None
-        gt = np.stack([pose_from_record(e, dataroot / version) @ pose_from_record(c, dataroot / version)
-                       for e, c in pairs])  # fmt: skip
-        tokens, files = [str(r["token"]) for r in recs], [dataroot / r["filename"] for r in recs]
-        utimes = np.array([r["timestamp"] for r in recs], dtype=np.int64)
-    except FactError as exc:
-        if exc.path is not None:
-            raise
-        raise FactError(str(exc), dataroot / version) from None  # what the tables hold: name them
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-        raise FactError(f"malformed table records ({type(exc).__name__}: {exc})", dataroot / version) from None
+            recs = lidar_records(tables, scene_name, sweeps)
+            if not recs:
+                raise FactError(f"scene {scene_name!r} has no {CHANNEL} sample_data", dataroot / version)
+            recs = [recs[i] for i in frame_indices(len(recs), first, last, step)]
+            ego = {e["token"]: e for e in tables["ego_pose"]}
+            cal = {c["token"]: c for c in tables["calibrated_sensor"]}
+            sample_data = dataroot / version / "sample_data.json"
+            try:
+                pairs = [(ego[r["ego_pose_token"]], cal[r["calibrated_sensor_token"]]) for r in recs]
+            except KeyError as exc:
+                raise FactError(f"sample_data refers to a missing record {exc}", sample_data) from None
+            gt = np.stack([pose_from_record(e, dataroot / version) @ pose_from_record(c, dataroot / version)
+                           for e, c in pairs])  # fmt: skip
+            tokens, files = [str(r["token"]) for r in recs], [dataroot / r["filename"] for r in recs]
+            utimes = np.array([r["timestamp"] for r in recs], dtype=np.int64)
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise FactError(f"malformed table records ({type(exc).__name__}: {exc})", dataroot / version) from None
     meta = {"source": "nuscenes", "dataroot": str(dataroot), "version": version, "scene": scene_name, "sweeps": sweeps}
     meta["sample_data_tokens"] = tokens
     if (speeds := can_bus_speeds(dataroot, scene_name, utimes)) is not None:

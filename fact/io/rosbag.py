@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fact.errors import FactError
+from fact.errors import FactError, first_line
 from fact.io.assemble import check_count, frame_indices, scene_from_scans
 from fact.io.deskewing import Deskew, as_deskew
 from fact.io.importers import Option, require
@@ -209,7 +209,7 @@ def _unreadable(path: Path) -> Iterator[None]:
     except FactError:
         raise
     except Exception as e:
-        raise FactError(f"unreadable bag: {str(e).splitlines()[0] if str(e) else type(e).__name__}", path) from None
+        raise FactError(f"unreadable bag: {first_line(e) or type(e).__name__}", path) from None
 
 
 def _messages(reader: Any, topics: tuple[str, ...], path: Path) -> Iterator[tuple[Any, bytes]]:

@@ -25,7 +25,7 @@ from typing import Literal
 import numpy as np
 import yaml
 
-from fact.errors import FactError
+from fact.errors import FactError, naming
 from fact.geometry import epsilon, relative
 from fact.io.g2o import G2OGraph, read_g2o, write_g2o
 from fact.io.kitti_poses import read_kitti_poses, write_kitti_poses
@@ -260,7 +260,7 @@ def load_scene(root: str | Path) -> Scene:
         if len(gt) != n:
             raise FactError(f"{len(gt)} poses for {n} scans", root / "poses_gt.txt")
     graph = read_g2o(root / "graph.g2o")
-    try:
+    with naming(meta_path):
         loops = _loop_pairs(meta.get("loop_edges"))
         edges = [Edge(a, b, T, "loop" if (a, b) in loops else "odometry", info) for a, b, T, info in graph.edges]
         scene = Scene(
@@ -275,8 +275,6 @@ def load_scene(root: str | Path) -> Scene:
             speeds=_numbers(meta.get("speeds"), n, "speeds"),
         )
         scene.validate()
-    except FactError as exc:
-        raise FactError(str(exc), meta_path) from None
     return scene
 
 

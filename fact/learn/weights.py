@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from fact.errors import FactError
+from fact.errors import FactError, first_line
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, SYNTHETIC_LEVELS
 from fact.learn.model import ModelConfig, PointTransformerNet, build_model
 from fact.learn.trees import TreeEnsemble
@@ -188,10 +188,6 @@ def read_trees(d: dict, config: ModelConfig, source: str | Path | None = None) -
     return trees
 
 
-def _first_line(exc: Exception) -> str:
-    return str(exc).partition("\n")[0]
-
-
 def _network(config: ModelConfig, state: Any, path: Path) -> PointTransformerNet:
     """The network of ``config`` holding the tensors of ``state``. Its shapes are compared on the meta device
     first, so that sizes the file does not hold are never allocated."""
@@ -203,7 +199,7 @@ def _network(config: ModelConfig, state: Any, path: Path) -> PointTransformerNet
         with torch.device("meta"):
             shapes = {k: v.shape for k, v in build_model(config).state_dict().items()}
     except (RuntimeError, ValueError) as exc:  # e.g. a negative width, a dropout above 1
-        raise FactError(f"invalid model weights: bad model_config ({_first_line(exc)})", path) from None
+        raise FactError(f"invalid model weights: bad model_config ({first_line(exc)})", path) from None
     held = {k: tuple(v.shape) if isinstance(v, torch.Tensor) else None for k, v in state.items()}
     if bad := next((k for k in [*shapes, *held] if held.get(k) != shapes.get(k)), None):
         raise FactError(f"weights do not fit the network: {bad} is {held.get(bad)}, the network's "
@@ -212,7 +208,7 @@ def _network(config: ModelConfig, state: Any, path: Path) -> PointTransformerNet
     try:
         model.load_state_dict(state)
     except RuntimeError as exc:
-        raise FactError(f"weights do not fit the network: {_first_line(exc)}", path) from None
+        raise FactError(f"weights do not fit the network: {first_line(exc)}", path) from None
     return model
 
 
@@ -283,13 +279,13 @@ def load_model(
         raw = path.read_bytes()
         d = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
     except Exception as exc:  # unpickling errors have many types; the message says which
-        raise FactError(f"cannot read model weights ({type(exc).__name__}: {_first_line(exc)})", path) from None
+        raise FactError(f"cannot read model weights ({type(exc).__name__}: {first_line(exc)})", path) from None
     if not isinstance(d, dict):
         raise FactError("invalid model weights: not a dict", path)
     try:
         config = validate_meta(d, feature_names=feature_names, source=path)
     except (TypeError, ValueError, KeyError, AttributeError, IndexError) as exc:  # entries of the wrong kind
-        raise FactError(f"invalid model weights ({type(exc).__name__}: {_first_line(exc)})", path) from None
+        raise FactError(f"invalid model weights ({type(exc).__name__}: {first_line(exc)})", path) from None
     if task is not None and d["task"] != task:
         raise FactError(f"weights are for the {d['task']!r} task, not {task!r}", path)
     model = _network(config, d["state_dict"], path)
