@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import statistics
 import sys
 import tempfile
@@ -26,12 +25,11 @@ from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
-from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_frame, open_page  # noqa: E402
+from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_frame, open_page, scene_copy  # noqa: E402
 
 from factviz.demo import DEMO_RECIPE  # noqa: E402
 
 TARGETS = {"startup_s": 10.0, "select_s": 1.0, "snap_s": 2.0, "predict_150_edges_s": 150.0}
-NOT_COPIED = {"predictions.json", "corrections.jsonl", "export", ".factviz_cache"}
 
 
 def median(values: list[float]) -> float | None:
@@ -101,26 +99,11 @@ def bench_snap(server: Server, page: Any, n: int) -> dict[str, Any]:
             "server_median_s": median(server_s), "browser_median_s": median(browser_s)}  # fmt: skip
 
 
-def unpredicted_copy(src: Path, dst: Path) -> Path:
-    """The scene without predictions, journal, export and overview cache; its scans linked, not copied."""
-    dst.mkdir(parents=True)
-    for p in src.iterdir():
-        if p.name in NOT_COPIED or p.name.startswith(".export") or p.name.startswith("corrections.jsonl"):
-            continue
-        if p.name == "scans":
-            (dst / p.name).symlink_to(p.resolve(), target_is_directory=True)
-        elif p.is_dir():
-            shutil.copytree(p, dst / p.name)
-        else:
-            shutil.copy2(p, dst / p.name)
-    return dst
-
-
 def bench_predict(browser: Any, scene: Path, tmp: Path, port: int | None) -> dict[str, Any]:
     """Open an unpredicted copy: launch until the progress bar is gone, edges/s, projected time for 150."""
     from fact.io.scene import load_scene
 
-    root = unpredicted_copy(scene, tmp / "unpredicted" / scene.name)
+    root = scene_copy(scene, tmp / "unpredicted" / scene.name, fresh=True)
     n_edges = len(load_scene(root).edges)
     server = Server(root, tmp / "factviz_predict.log", port)
     try:

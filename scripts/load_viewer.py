@@ -19,7 +19,6 @@ import argparse
 import json
 import os
 import re
-import shutil
 import sys
 import tempfile
 import threading
@@ -32,7 +31,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
-from viewer_harness import Server, launch_chromium, open_page  # noqa: E402
+from viewer_harness import Server, launch_chromium, open_page, scene_copy  # noqa: E402
 from viewer_load_client import ACTIONS, Client, JournalTail, Record  # noqa: E402
 
 TINY_RECIPE = REPO / "scenes" / "tiny.yaml"
@@ -83,13 +82,6 @@ class Sampler(threading.Thread):
 
 
 # ---- the run ---------------------------------------------------------------------------------------------
-def scene_copy(src: Path, dst: Path) -> Path:
-    """The scene without its journal, export and lock (a copy: the load edits it)."""
-    ignore = shutil.ignore_patterns("corrections.jsonl*", "export", ".export*", ".factviz.lock")
-    shutil.copytree(src, dst, ignore=ignore)
-    return dst
-
-
 def final_state(url: str) -> dict:
     """A new tab after the load: its Undo / Redo buttons, and the server's state exported to SCENE/export."""
     from playwright.sync_api import sync_playwright

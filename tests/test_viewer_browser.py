@@ -34,6 +34,7 @@ from viewer_harness import (
     fill_numbers,
     launch_chromium,
     open_page,
+    scene_copy,
     wait_until,
 )
 
@@ -277,7 +278,7 @@ def test_a_tab_reconnects_after_a_restart_and_scoring_resumes(browser, tiny_scen
     """Stopped (SIGTERM) while it scores the scene, the server has written the chunks it finished; restarted on
     the same port, it scores only the rest, and the tab left open reconnects by itself and shows the scores."""
     root = tmp_path / "tiny"
-    shutil.copytree(tiny_scene, root, ignore=shutil.ignore_patterns("predictions.json", "corrections.jsonl*", "export"))
+    scene_copy(tiny_scene, root, fresh=True)
     first = Server(root, tmp_path / "first.log")
     page = open_page(browser, first.url)
     log = []
@@ -313,7 +314,7 @@ def test_demo_scene_screenshots_and_times(browser, demo_scene, tmp_path):
     """The docs' screenshots and the times on the demo scene (180 scans, predictions)."""
     ARTIFACTS.mkdir(exist_ok=True)
     root = tmp_path / "demo"  # a copy: the fix below must not touch the user's cached scene
-    shutil.copytree(demo_scene, root, ignore=shutil.ignore_patterns("corrections.jsonl*", "export", ".export*"))
+    scene_copy(demo_scene, root)
     server = Server(root, ARTIFACTS / "factviz_demo.log")
     try:
         page = open_page(browser, server.url)

@@ -8,6 +8,7 @@ driven by playwright (never a downloaded browser).
 from __future__ import annotations
 
 import re
+import shutil
 import socket
 import subprocess
 import sys
@@ -22,6 +23,27 @@ ARGS = ["--headless=new", "--no-sandbox", "--use-gl=angle", "--use-angle=swiftsh
         "--ignore-gpu-blocklist"]  # fmt: skip
 GUI_THROTTLE_MS = 200  # viser's client sends GUI updates throttled (50 ms, latest only): pause between fields
 T = TypeVar("T")
+
+
+REVIEW_FILES = ("corrections.jsonl*", "export", ".export*", ".factviz.lock")  # what a review adds to a scene
+FRESH_FILES = ("predictions.json", ".factviz_cache")  # ... and what a first open computes
+
+
+def scene_copy(src: Path, dst: Path, fresh: bool = False) -> Path:
+    """A copy of a scene to drive: without its review (journal, export, lock) and, ``fresh``, without what a first
+    open computes (predictions, overview cache); its scans linked, not copied (nothing writes them)."""
+    skip = shutil.ignore_patterns(*REVIEW_FILES, *(FRESH_FILES if fresh else ()))
+    dst.mkdir(parents=True)
+    for p in src.iterdir():
+        if skip(str(src), [p.name]):
+            continue
+        if p.name == "scans":
+            (dst / p.name).symlink_to(p.resolve(), target_is_directory=True)
+        elif p.is_dir():
+            shutil.copytree(p, dst / p.name, ignore=skip)
+        else:
+            shutil.copy2(p, dst / p.name)
+    return dst
 
 
 def free_port() -> int:
