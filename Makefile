@@ -25,6 +25,7 @@ $(STAMP): pyproject.toml
 	# elsewhere a normal torch wheel; the >= range in pyproject then installs nothing more.
 	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -c "from fact.features import compile_kernels; compile_kernels()"
 	@touch $(STAMP)
 
 install: $(STAMP)

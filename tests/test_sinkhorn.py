@@ -4,7 +4,8 @@ import torch
 from geomloss import SamplesLoss
 from geomloss._legacy.sinkhorn_divergence import epsilon_schedule as geomloss_schedule
 
-from fact.features.sinkhorn import epsilon_schedule, sinkhorn_divergences, torch_threads
+from fact.features.reference import torch_threads
+from fact.features.sinkhorn import epsilon_schedule, sinkhorn_divergences
 
 
 def segments(sets):
@@ -26,7 +27,7 @@ def test_epsilon_schedule_is_geomloss(diameter):
     assert epsilon_schedule(diameter, 0.05, 0.5) == pytest.approx(geomloss_schedule(2, diameter, 0.05, 0.5), rel=1e-12)
 
 
-@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_matches_geomloss_on_random_sets(dtype):
     rng = np.random.default_rng(0)
     xs, ys = [], []
@@ -35,9 +36,9 @@ def test_matches_geomloss_on_random_sets(dtype):
         xs.append(rng.normal(size=(rng.integers(1, 40), 3)) * scale)
         ys.append(rng.normal(size=(rng.integers(1, 40), 3)) * scale + rng.normal(size=3) * 0.3 * scale)
     ours = sinkhorn_divergences(*segments(xs), *segments(ys), dtype=dtype)
-    ref = geomloss_values(xs, ys, dtype)
+    ref = geomloss_values(xs, ys, getattr(torch, np.dtype(dtype).name))
     np.testing.assert_allclose(ours, ref, rtol=1e-3, atol=1e-9)
-    if dtype == torch.float64:
+    if dtype == np.float64:
         np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-12)
 
 
@@ -45,7 +46,7 @@ def test_empty_sides_get_the_constant_and_do_not_disturb_the_others():
     rng = np.random.default_rng(1)
     xs = [rng.normal(size=(5, 3)), rng.normal(size=(7, 3)) + 9.0, np.zeros((0, 3)), rng.normal(size=(4, 3))]
     ys = [rng.normal(size=(6, 3)), np.zeros((0, 3)), rng.normal(size=(3, 3)), rng.normal(size=(8, 3))]
-    ours = sinkhorn_divergences(*segments(xs), *segments(ys), dtype=torch.float64, empty_value=-1.0)
+    ours = sinkhorn_divergences(*segments(xs), *segments(ys), dtype=np.float64, empty_value=-1.0)
     assert ours[1] == -1.0 and ours[2] == -1.0
     ref = geomloss_values([xs[0], xs[3]], [ys[0], ys[3]])
     np.testing.assert_allclose(ours[[0, 3]], ref, rtol=1e-9)
@@ -71,11 +72,11 @@ def test_translation_gives_half_squared_shift(t):
     # the debiased divergence of a cloud and its translate is |t|^2 / 2 for every blur.
     x = np.random.default_rng(4).uniform(-1, 1, size=(150, 3))
     t = np.array(t)
-    s = sinkhorn_divergences(x, [150], x + t, [150], dtype=torch.float64)[0]
+    s = sinkhorn_divergences(x, [150], x + t, [150], dtype=np.float64)[0]
     assert s == pytest.approx(0.5 * t @ t, rel=1e-3)
 
 
 def test_single_points():
     x, y = np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]])
-    assert sinkhorn_divergences(x, [1], y, [1], dtype=torch.float64)[0] == pytest.approx(2.0, rel=1e-9)
+    assert sinkhorn_divergences(x, [1], y, [1], dtype=np.float64)[0] == pytest.approx(2.0, rel=1e-9)
     assert sinkhorn_divergences(x, [1], x, [1])[0] == pytest.approx(0.0, abs=1e-9)  # zero diameter

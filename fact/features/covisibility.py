@@ -59,8 +59,10 @@ def spherical_flip(points: np.ndarray, viewpoint: np.ndarray, exponent: float = 
     return v + 2.0 * (R - n) * v / n
 
 
-def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT) -> HullView:
-    """Katz HPR from one viewpoint: the visible points and the hull's edges between them."""
+def hidden_point_removal(
+    points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT, edges: bool = True
+) -> HullView:
+    """Katz HPR from one viewpoint: the visible points and (unless ``edges`` is False) the hull's edges between them."""
     n_all = len(points)
     usable = np.flatnonzero(np.linalg.norm(np.asarray(points, np.float64) - viewpoint, axis=1) > 1e-9)
     if len(usable) < 3:
@@ -75,13 +77,31 @@ def hidden_point_removal(points: np.ndarray, viewpoint: np.ndarray, exponent: fl
             f"the {n_all} points lie on one line or plane with the viewpoint (hidden point removal: {first_line(exc)})"
         ) from None
     apex = len(usable)  # the viewpoint's row in ``flipped``
-    tri = hull.simplices.astype(np.int64)
-    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
-    e = e[(e != apex).all(1)]
-    code = np.unique(e.min(1) * apex + e.max(1))  # each undirected edge once
-    e = np.stack([code // apex, code % apex], axis=1)
     vis = hull.vertices[hull.vertices != apex]
-    return HullView(np.sort(usable[vis]), usable[e])
+    if not edges:
+        return HullView(np.sort(usable[vis]), np.zeros((0, 2), np.int64))
+    return HullView(np.sort(usable[vis]), usable[_hull_edges(hull, flipped, apex)])
+
+
+def _hull_edges(hull: ConvexHull, points: np.ndarray, apex: int) -> np.ndarray:
+    """Each undirected edge of the hull's triangles once, the apex's left out, in order of (min, max).
+
+    Oriented outward, a closed triangulated surface holds each edge once in each direction: the half-edges
+    that go up are every edge once (qhull may merge coplanar facets into several triangles, which keeps that).
+    """
+    tri = hull.simplices.astype(np.int64)
+    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+    u, v = b - a, c - a
+    side = np.einsum("ij,ij->i", np.cross(u, v), hull.equations[:, :3])
+    e = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
+    if (np.abs(side) <= 1e-9 * np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)).any():
+        e = np.unique(np.sort(e, axis=1), axis=0)  # a degenerate triangle has no orientation: the slow way
+    else:
+        inward = np.tile(side < 0, 3)
+        e[inward] = e[inward][:, ::-1]
+        e = e[e[:, 0] < e[:, 1]]
+    e = e[(e != apex).all(1)]
+    return e[np.argsort(e[:, 0] * apex + e[:, 1], kind="stable")]
 
 
 def covisibility_scores(points: np.ndarray, viewpoint: np.ndarray, view: HullView) -> np.ndarray:
@@ -129,7 +149,8 @@ os.register_at_fork(after_in_child=_reset_own_lock)
 
 
 def own_view(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT) -> HullView:
-    """HPR of a cloud from its own sensor, cached by content: it does not change when the estimate does."""
+    """HPR of a cloud from its own sensor (visible points only: no score is taken from it), cached by content:
+    it does not change when the estimate does."""
     p = np.ascontiguousarray(points, np.float64)
     key = hashlib.blake2b(p.tobytes() + np.asarray(viewpoint, np.float64).tobytes() + repr(exponent).encode(),
                           digest_size=16).digest()  # fmt: skip
@@ -137,7 +158,7 @@ def own_view(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EX
         if key in _own_views:
             _own_views.move_to_end(key)
             return _own_views[key]
-    view = hidden_point_removal(p, viewpoint, exponent)
+    view = hidden_point_removal(p, viewpoint, exponent, edges=False)
     with _own_lock:
         _own_views[key] = view
         while len(_own_views) > OWN_VIEW_CACHE:
@@ -161,15 +182,16 @@ def pair_covisibility(
     frame, sensor at the origin) it runs there, and both own-sensor runs come from a cache.
     """
     own1 = (lambda: own_view(p1_own, np.zeros(3), exponent)) if p1_own is not None else \
-        (lambda: hidden_point_removal(p1, c1, exponent))  # fmt: skip
-    runs = [lambda: own_view(p0, c0, exponent), lambda: hidden_point_removal(p0, c1, exponent), own1,
-            lambda: hidden_point_removal(p1, c0, exponent)]  # fmt: skip
+        (lambda: hidden_point_removal(p1, c1, exponent, edges=False))  # fmt: skip
+    # The runs from the other sensor first, one per thread: the own runs are often cached.
+    runs = [lambda: hidden_point_removal(p0, c1, exponent), lambda: hidden_point_removal(p1, c0, exponent),
+            lambda: own_view(p0, c0, exponent), own1]  # fmt: skip
     with ThreadPoolExecutor(max(1, workers)) as ex:  # qhull releases the GIL
-        views = list(ex.map(lambda run: run(), runs))
+        cross0, cross1, own0, own1 = ex.map(lambda run: run(), runs)
 
     return PairVisibility(
-        mask0=_visible(len(p0), views[0]) & _visible(len(p0), views[1]),
-        mask1=_visible(len(p1), views[2]) & _visible(len(p1), views[3]),
-        score0=covisibility_scores(p0, c1, views[1]),
-        score1=covisibility_scores(p1, c0, views[3]),
+        mask0=_visible(len(p0), own0) & _visible(len(p0), cross0),
+        mask1=_visible(len(p1), own1) & _visible(len(p1), cross1),
+        score0=covisibility_scores(p0, c1, cross0),
+        score1=covisibility_scores(p1, c0, cross1),
     )

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
 
 from fact.errors import FactError, InsufficientOverlap
@@ -221,7 +220,7 @@ def extract_pair_features(
     in0, in1 = use & (side == 0), use & (side == 1)
     sk = sinkhorn_divergences(
         v[in0], np.bincount(seg[in0], minlength=len(q)), v[in1], np.bincount(seg[in1], minlength=len(q)),
-        blur=blur, scaling=scaling, dtype=getattr(torch, sinkhorn_precision), empty_value=SINKHORN_EMPTY, workers=workers,
+        blur=blur, scaling=scaling, dtype=np.dtype(sinkhorn_precision), empty_value=SINKHORN_EMPTY, workers=workers,
     )  # fmt: skip
     lap("sinkhorn")
 

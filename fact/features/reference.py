@@ -9,6 +9,8 @@ It shares only the definitions with the fast pipeline: radius, entropy, FPS, con
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numpy as np
 import open3d as o3d
@@ -18,8 +20,22 @@ from scipy.spatial.distance import cdist
 from fact.features.covisibility import HPR_EXPONENT, SCORE_CONSTANT, PairVisibility
 from fact.features.local import FEATURE_INDEX, N_FEATURES, SINKHORN_EMPTY, gaussian_entropy, neighbourhood_radius
 from fact.features.pair import PairFeatures, align_pair, sample_covisible
-from fact.features.sinkhorn import torch_threads
 from fact.sensors import SensorModel
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run a block with n intra-op torch threads (process-wide), then restore the setting.
+
+    Many small ops (one geomloss call per neighbourhood) want n=1: torch's threads spin at every op's
+    barrier and slow down many-fold when the cores are shared with other processes.
+    """
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 def reference_hpr(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT):

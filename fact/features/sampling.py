@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from fact.errors import FactError
@@ -20,19 +21,30 @@ def farthest_point_sampling(points: np.ndarray, k: int, start: int = 0) -> np.nd
     if not 0 <= start < n:
         raise ValueError(f"start index {start} outside 0..{n - 1}")
     m = min(k, n)
-    cols = [np.ascontiguousarray(points[:, i], dtype=np.float64) for i in range(3)]
+    idx = _fps(np.ascontiguousarray(points[:, :3], dtype=np.float64), m, start)
+    return idx if m == k else idx[np.arange(k) % m]
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf", "nsz"})
+def _fps(p, m, start):
+    """FPS loop: squared distances in float64, (dx^2 + dy^2) + dz^2 (never contracted), the first of equal
+    maxima. The distance update and the maximum vectorise; the maximum's index is found after."""
+    n = p.shape[0]
+    x, y, z = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
     dist = np.full(n, np.inf)
-    tmp, sq = np.empty(n), np.empty(n)
     idx = np.empty(m, np.int64)
     j = start
     for i in range(m):
         idx[i] = j
-        np.subtract(cols[0], cols[0][j], out=tmp)
-        np.multiply(tmp, tmp, out=tmp)
-        for c in cols[1:]:
-            np.subtract(c, c[j], out=sq)
-            np.multiply(sq, sq, out=sq)
-            tmp += sq
-        np.minimum(dist, tmp, out=dist)
-        j = int(dist.argmax())
-    return idx if m == k else idx[np.arange(k) % m]
+        xj, yj, zj = x[j], y[j], z[j]
+        best = -1.0
+        for q in range(n):
+            dx, dy, dz = x[q] - xj, y[q] - yj, z[q] - zj
+            d = (dx * dx + dy * dy) + dz * dz
+            d = d if d < dist[q] else dist[q]
+            dist[q] = d
+            best = d if d > best else best
+        j = 0
+        while dist[j] != best:
+            j += 1
+    return idx
