@@ -236,7 +236,8 @@ def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge]
     run = _RUNNING[id(ex)] = [ex, False]
     done = 0
     try:
-        for f in ex.map(job, range(len(edges))):
+        # Runs of consecutive edges per worker: they share scans, whose own-sensor HPR the worker then reuses.
+        for f in ex.map(job, range(len(edges)), chunksize=max(1, min(4, len(edges) // (2 * workers)))):
             yield f
             done += 1
     except BrokenProcessPool:

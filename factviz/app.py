@@ -207,7 +207,8 @@ class ViewerApp:
             try:
                 while self.review.affected and self.review.predictor is not None:
                     done = self.review.rescore_affected(lambda d, n: self.progress("Re-scoring affected edges", d, n),
-                                                        stop=lambda: self._interactive > 0 or self._closing.is_set())  # fmt: skip
+                                                        stop=lambda: self._interactive > 0 or self._closing.is_set(),
+                                                        on_screen=self.on_screen)  # fmt: skip
                     if not done:
                         if self._interactive == 0 or self._closing.is_set():
                             break
@@ -217,6 +218,10 @@ class ViewerApp:
                 self.progress(None)
 
         self.spawn(run, name="factviz-rescore")
+
+    def on_screen(self) -> set[int]:
+        """The edges an expert has selected in some tab."""
+        return {v.selected for v in self.all_views() if v.selected is not None}
 
     # ---- tabs ----------------------------------------------------------------------------------------
     def all_views(self) -> list:

@@ -28,7 +28,7 @@ from __future__ import annotations
 import json
 import threading
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
@@ -131,9 +131,10 @@ class _Change:
     after: dict[int, EdgeState] = field(default_factory=dict)
 
 
-def _moved(A: np.ndarray, B: np.ndarray) -> bool:
+def _move(A: np.ndarray, B: np.ndarray) -> float:
+    """How far B is from A: translation + 10 m x angle (m)."""
     D = invert(A) @ B
-    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D)) > MOVED_M
+    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D))
 
 
 def _verdict(p: Scored) -> tuple[EdgePrediction | None, str]:
@@ -206,6 +207,7 @@ class Review:
         self.index = {s.edge.key: k for k, s in enumerate(self.states)}
         self.poses = np.array(scene.poses, dtype=np.float64)
         self.affected: set[int] = set()
+        self.moved: dict[int, float] = {}  # of each affected edge: how far (m, _move) its implied transform moved
         self.lock = threading.RLock()
         self.listeners: list[Callable[[Review], None]] = []
         self._done: list[_Change] = []
@@ -590,20 +592,35 @@ class Review:
                      note=f"{action} of {of.action} #{of.seq}" + (f" ({of.edges_text})" if of.edges else ""))  # fmt: skip
 
     # ---- background re-scoring -------------------------------------------------------------------
+    def rescore_order(self, on_screen: Iterable[int] = ()) -> list[int]:
+        """The affected edges, most urgent first: those on an expert's screen, then those flagged (predicted
+        I3-I4 or suspect by the graph's evidence), then by how far their implied transform moved."""
+        with self.lock:
+            shown = set(on_screen)
+            return sorted(self.affected, key=lambda k: (k not in shown, not self.flags(k), -self.moved.get(k, 0.0), k))
+
     def rescore_affected(
-        self, progress: Callable[[int, int], None] | None = None, stop: Callable[[], bool] | None = None
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        stop: Callable[[], bool] | None = None,
+        on_screen: Callable[[], Iterable[int]] = lambda: (),
     ) -> list[int]:
-        """Score each affected edge as the current map places it; returns the edges done.
+        """Score each affected edge as the current map places it, most urgent first (rescore_order, asked
+        again after each edge, so that an edge brought on screen goes next); returns the edges done.
 
         ``stop`` is asked before each edge (e.g. to yield to an interactive snap); listeners hear of each edge.
         """
         with self.lock:
-            todo = sorted(self.affected)
+            total = len(self.affected)
             poses = self.poses.copy()
         done = []
-        for n, k in enumerate(todo):
+        for n in range(total):
             if stop is not None and stop():
                 break
+            todo = self.rescore_order(on_screen())
+            if not todo:
+                break
+            k = todo[0]
             e = self.states[k].edge
             pred = _verdict(self._score(k, relative(poses[e.target], poses[e.source]))[0])[0]
             with self.lock:
@@ -611,10 +628,11 @@ class Review:
                     break
                 self.states[k].map_prediction = pred
                 self.affected.discard(k)
+                self.moved.pop(k, None)
                 done.append(k)
                 self._notify()
             if progress is not None:
-                progress(n + 1, len(todo))
+                progress(n + 1, total)
         return done
 
     def set_predictions(self, preds: list[Scored], indices: list[int] | None = None) -> None:
@@ -696,8 +714,10 @@ class Review:
         self.poses = new
         for k, s in enumerate(self.states):
             e = s.edge
-            if _moved(relative(old[e.target], old[e.source]), relative(new[e.target], new[e.source])):
+            move = _move(relative(old[e.target], old[e.source]), relative(new[e.target], new[e.source]))
+            if move > MOVED_M:
                 self.affected.add(k)
+                self.moved[k] = self.moved.get(k, 0.0) + move
                 s.map_prediction = None
 
     def _notify(self) -> None:
@@ -765,7 +785,7 @@ def solve_map(poses: np.ndarray, edges: list[Edge], hard: set[tuple[int, int]]) 
 
 
 def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:
-    return not _moved(A, B)
+    return _move(A, B) <= MOVED_M
 
 
 def _describe(p: EdgePrediction | None) -> str:

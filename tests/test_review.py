@@ -256,3 +256,35 @@ def test_scores_arriving_in_chunks_are_written_as_they_come(tmp_path):
     assert all("probabilities" in x for x in json.loads((root / "predictions.json").read_text())["edges"])
     assert r.states[5].status == "accepted" and r.states[5].prediction == preds[5] and r.unscored == []
     assert Review.open(root).unscored == []
+
+
+class _RecordingPredictor:
+    """Scores every pair I0 and records which edges (by their scans) it was asked for, in order."""
+
+    name, model_id = "recording", "0"
+
+    def __init__(self, scene: Scene):
+        self.scene, self.calls = scene, []
+
+    def score_pair(self, target_pts, source_pts, T, sensor):
+        ids = [next(i for i, s in enumerate(self.scene.scans) if s.points is pts) for pts in (target_pts, source_pts)]
+        self.calls.append(next(k for k, e in enumerate(self.scene.edges) if [e.target, e.source] == ids))
+        return np.array([0.9, 0.04, 0.03, 0.02, 0.01]), None
+
+
+def test_rescoring_goes_on_screen_first_then_flagged_then_by_how_far_an_edge_moved():
+    scene = _scene()
+    pred = _RecordingPredictor(scene)
+    r = Review(scene, _preds(scene), predictor=pred)
+    r.accept(0)  # the first change solves the map: the loop pulls against the bad edge, every edge moves
+    assert len(r.affected) >= 4 and BAD in r.affected
+    order = r.rescore_order(on_screen=[6])
+    flagged = [k for k in order if r.flags(k)]
+    assert BAD in flagged and 6 not in flagged  # FACT calls BAD I4
+    assert order[: 1 + len(flagged)] == [6, *flagged]  # on screen, then flagged, ...
+    for group in (flagged, order[1 + len(flagged) :]):  # ... each by how far it moved
+        assert [r.moved[k] for k in group] == sorted((r.moved[k] for k in group), reverse=True)
+    shown = [6]
+    done = r.rescore_affected(on_screen=lambda: shown)
+    assert done == pred.calls == order and not r.affected and not r.moved
+    assert all(r.states[k].map_prediction.predicted_class == 0 for k in done)
