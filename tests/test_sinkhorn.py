@@ -80,3 +80,15 @@ def test_single_points():
     x, y = np.zeros((1, 3)), np.array([[0.0, 0.0, 2.0]])
     assert sinkhorn_divergences(x, [1], y, [1], dtype=np.float64)[0] == pytest.approx(2.0, rel=1e-9)
     assert sinkhorn_divergences(x, [1], x, [1])[0] == pytest.approx(0.0, abs=1e-9)  # zero diameter
+
+
+@pytest.mark.parametrize("dtype, rtol", [(np.float64, 1e-14), (np.float32, 3e-7)])
+def test_the_vectorised_exp_matches_numpys_down_to_its_floor(dtype, rtol):
+    from fact.features.sinkhorn import _FORMATS, EXP_FLOOR, _constants, _exp_terms
+
+    c, bias, mant = _constants(dtype)
+    t = np.concatenate([np.linspace(-90.0, 0.0, 200_001), [0.0, -1e-30, -0.5 * np.log(2), EXP_FLOOR]]).astype(dtype)
+    z, kf = t.copy(), np.empty_like(t)
+    _exp_terms(z, kf, kf.view(_FORMATS[np.dtype(dtype)][0]), c, bias, mant, len(t))
+    want = np.exp(np.maximum(t, EXP_FLOOR).astype(np.float64))  # below the floor: e^-80
+    np.testing.assert_allclose((z * kf).astype(np.float64), want, rtol=rtol, atol=0)

@@ -5,7 +5,7 @@ called once per pair of sets: cost |x-y|^2/2, uniform weights, symmetric log-dom
 epsilon-scaling from the pair's own bounding-box diameter down to blur^2, and the final extrapolation.
 
 One compiled loop (numba) per pair of sets, without padding; the pairs are shared among threads (the loop
-releases the GIL). The softmin's exponentials, nearly all of the work, use a vectorised exp (``_exp_rows``).
+releases the GIL). The softmin's exponentials, nearly all of the work, use a vectorised exp (``_exp_terms``).
 """
 
 from __future__ import annotations
@@ -124,7 +124,7 @@ def _divergence(x, y, eps_list, z, kf, ki, c, bias, mant):
         _softmin(nf_aa, C_xx, hx, e, z, kf, ki, c, bias, mant)  # f_aa: a -> a
         hy[:] = b_log + g_bb / e
         _softmin(ng_bb, C_yy, hy, e, z, kf, ki, c, bias, mant)  # g_bb: b -> b
-        if it < last + 1:  # symmetric, averaged updates
+        if it <= last:  # symmetric, averaged updates
             f_ba[:] = half * (f_ba + nf_ba)
             g_ab[:] = half * (g_ab + ng_ab)
             f_aa[:] = half * (f_aa + nf_aa)
