@@ -139,11 +139,11 @@ def test_own_sensor_runs_are_rigid_invariant_and_cached():
     plain = pair_covisibility(p0, p1, np.zeros(3), c1)
     _own_views.clear()
     cached = pair_covisibility(p0, p1, np.zeros(3), c1, p1_own=p1_own)
-    assert len(_own_views) == 2  # both own-sensor runs stored
+    assert len(_own_views._items) == 2  # both own-sensor runs stored
     assert np.array_equal(plain.mask0, cached.mask0) and np.array_equal(plain.mask1, cached.mask1)
     np.testing.assert_allclose(plain.score1, cached.score1, equal_nan=True)
     again = pair_covisibility(p0, p1, np.zeros(3), c1, p1_own=p1_own)
-    assert len(_own_views) == 2 and np.array_equal(again.mask1, cached.mask1)
+    assert len(_own_views._items) == 2 and np.array_equal(again.mask1, cached.mask1)
     assert own_view(p1_own, np.zeros(3)) is own_view(p1_own.copy(), np.zeros(3))  # keyed by content: reused
 
 
@@ -160,7 +160,7 @@ def test_own_view_works_in_a_child_forked_while_the_cache_lock_is_held():
     import fact.features.covisibility as cov
 
     a, b = two_walls()
-    with cov._own_lock:
+    with cov._own_views._lock:
         child = mp.get_context("fork").Process(target=_own_view_in_child, args=(np.vstack([a, b]),))
         child.start()
         child.join(timeout=30)

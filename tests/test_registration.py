@@ -102,20 +102,22 @@ def test_gicp_recovers_known_offset(pair, method):
     assert res.method == method and res.converged and res.iterations >= 1 and 0.5 < res.fitness <= 1.0
 
 
-def test_prepared_clouds_give_the_same_registration(pair):
-    from fact.mapping.registration import reregister
+def test_prepared_clouds_are_reused_and_give_the_same_registration(pair):
+    from fact.mapping import registration as reg
 
     source, target, delta = pair
     start = delta @ from_xyz_rpy(0.4, -0.3, 0.0, 0, 0, 0.03)
-    plain = reregister(source, target, start, coarse=True)
-    prepared: dict = {}
-    first = reregister(source, target, start, coarse=True, prepared=prepared)
-    assert len(prepared) == 6  # three stages, two clouds
-    again = reregister(
-        source, target, delta @ from_xyz_rpy(-0.2, 0.2, 0.0, 0, 0, -0.02), coarse=True, prepared=prepared
-    )
-    # the same preparation: the same result, to the threads' summation order
-    assert len(prepared) == 6 and np.allclose(first.T, plain.T, atol=1e-6) and abs(first.fitness - plain.fitness) < 1e-3
+    reg._prepared.clear()
+    misses = reg._prepared.misses
+    first = reg.reregister(source, target, start, coarse=True)
+    assert reg._prepared.misses - misses == 6  # three stages, two clouds
+    reg._prepared.clear()
+    plain = reg.reregister(source.copy(), target.copy(), start, coarse=True)
+    misses = reg._prepared.misses
+    again = reg.reregister(source.copy(), target.copy(), delta @ from_xyz_rpy(-0.2, 0.2, 0.0, 0, 0, -0.02), coarse=True)
+    assert reg._prepared.misses == misses  # keyed by content: copies are the same clouds
+    # a fresh preparation: the same result, to the threads' summation order
+    assert np.allclose(first.T, plain.T, atol=1e-6) and abs(first.fitness - plain.fitness) < 1e-3
     assert _errors(delta, again.T)[0] < 0.01 and np.allclose(first.information, plain.information)
 
 

@@ -16,16 +16,13 @@ the angle at q_k; nu is min-max normalised over all vertices of that hull.
 
 from __future__ import annotations
 
-import hashlib
-import os
-import threading
-from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+from fact.content_cache import ContentCache, content_key
 from fact.errors import InsufficientOverlap, first_line
 
 HPR_EXPONENT = 2.75  # R = 10**HPR_EXPONENT * max distance to the viewpoint
@@ -138,35 +135,15 @@ def _visible(n: int, view: HullView) -> np.ndarray:
     return m
 
 
-_own_views: OrderedDict[bytes, HullView] = OrderedDict()
-_own_lock = threading.Lock()
-
-
-def _reset_own_lock() -> None:
-    # fact.predict forks feature workers from the viewer, where another thread may hold the lock at that moment
-    global _own_lock
-    _own_lock = threading.Lock()
-
-
-os.register_at_fork(after_in_child=_reset_own_lock)
+_own_views: ContentCache[HullView] = ContentCache(OWN_VIEW_CACHE)
 
 
 def own_view(points: np.ndarray, viewpoint: np.ndarray, exponent: float = HPR_EXPONENT) -> HullView:
     """HPR of a cloud from its own sensor (visible points only: no score is taken from it), cached by content:
     it does not change when the estimate does."""
     p = np.ascontiguousarray(points, np.float64)
-    key = hashlib.blake2b(p.tobytes() + np.asarray(viewpoint, np.float64).tobytes() + repr(exponent).encode(),
-                          digest_size=16).digest()  # fmt: skip
-    with _own_lock:
-        if key in _own_views:
-            _own_views.move_to_end(key)
-            return _own_views[key]
-    view = hidden_point_removal(p, viewpoint, exponent, edges=False)
-    with _own_lock:
-        _own_views[key] = view
-        while len(_own_views) > OWN_VIEW_CACHE:
-            _own_views.popitem(last=False)
-    return view
+    key = content_key(p, np.asarray(viewpoint, np.float64), exponent)
+    return _own_views.get(key, lambda: hidden_point_removal(p, viewpoint, exponent, edges=False))
 
 
 def pair_covisibility(

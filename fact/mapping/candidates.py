@@ -84,14 +84,13 @@ def refine_hypotheses(
             starts["global"] = T_global
         t_global = time.perf_counter() - t
     out: list[Candidate] = []
-    prepared: dict = {}  # the clouds' preparation per stage, shared by the starts
     for name, T0 in starts.items():
         twin = next((c for c in out if pose_distance(c.T_init, T0) < SAME_POSE_M), None)
         if twin is not None:  # the same start refines to the same pose: no second registration
             twin.also_from.append(name)
             continue
         t = time.perf_counter()
-        res = reregister(source, target, np.asarray(T0, np.float64), coarse=True, prepared=prepared)
+        res = reregister(source, target, np.asarray(T0, np.float64), coarse=True)  # clouds prepared once (cached)
         seconds = time.perf_counter() - t + (t_global if name == "global" else 0.0)
         same = next((c for c in out if pose_distance(c.T, res.T) < SAME_POSE_M), None)
         if same is not None:

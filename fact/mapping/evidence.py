@@ -377,4 +377,5 @@ def registration_drift(source: np.ndarray, target: np.ndarray, T: np.ndarray, nu
     Clouds as the registration takes them (range-cropped, sensor frames)."""
     from fact.mapping.registration import reregister
 
-    return float(np.linalg.norm((invert(T) @ reregister(source, target, T, num_threads=num_threads).T)[:3, 3]))
+    T_reg = reregister(source, target, T, information="small_gicp", num_threads=num_threads).T  # only T is read
+    return float(np.linalg.norm((invert(T) @ T_reg)[:3, 3]))

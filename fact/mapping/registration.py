@@ -26,6 +26,7 @@ from typing import Literal
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fact.content_cache import ContentCache, content_key
 from fact.errors import FactError
 from fact.mapping.degeneracy import MIN_PLANARITY
 from fact.sensors import SensorModel
@@ -223,17 +224,18 @@ def icp_point_to_plane(
     )
 
 
-def _gicp_cloud(points: np.ndarray, what: str, voxel: float | None, num_neighbors: int, num_threads: int,
-                prepared: dict | None = None):  # fmt: skip
-    """small_gicp's downsampled cloud with covariances and its k-d tree; with ``prepared`` (a dict kept by the
-    caller for one pair) each cloud and setting is prepared once, as registrations from several starts ask."""
-    key = (id(points), voxel, num_neighbors)
-    if prepared is not None and key in prepared:
-        return prepared[key][1:]
-    out = _prepare(_checked(points, what), voxel, num_neighbors, num_threads)
-    if prepared is not None:
-        prepared[key] = (points, *out)  # holds the array, so that its id stays its own
-    return out
+# Registration-ready clouds kept (fact.content_cache): a pair's two clouds at each stage's voxel size, and the
+# scans that the next edges share.
+PREPARED_CLOUDS = 16
+_prepared: ContentCache = ContentCache(PREPARED_CLOUDS)
+
+
+def _gicp_cloud(points: np.ndarray, what: str, voxel: float | None, num_neighbors: int, num_threads: int):
+    """small_gicp's downsampled cloud with covariances and its k-d tree, cached by content: a cloud registered
+    again from other starts, or a scan that the next edge shares, is prepared once."""
+    pts = _checked(points, what)
+    key = content_key(pts, voxel, num_neighbors, num_threads)
+    return _prepared.get(key, lambda: _prepare(pts, voxel, num_neighbors, num_threads))
 
 
 def _prepare(points: np.ndarray, voxel: float | None, num_neighbors: int, num_threads: int):
@@ -260,13 +262,12 @@ def gicp(
     max_iter: int = 30,
     num_threads: int = 2,
     information: GicpInformation = "model",
-    prepared: dict | None = None,
 ) -> RegResult:
     """small_gicp GICP (k-d tree correspondences) or VGICP (Gaussian voxel map) after a ``voxel`` downsample.
 
     Fitness and inlier RMSE are measured like Open3D's: nearest target neighbour within ``max_corr``.
     ``information='model'`` is the shared model (``pair_information``); ``'small_gicp'`` the method's
-    own Hessian (free: for stages whose information nobody reads). ``prepared``: see _gicp_cloud.
+    own Hessian (free: for stages whose information nobody reads). Prepared clouds are cached (_gicp_cloud).
     """
     import small_gicp
 
@@ -274,8 +275,8 @@ def gicp(
         raise FactError(f"unknown GICP method {method!r}; choose 'gicp' or 'vgicp'")
     if information not in ("model", "small_gicp"):
         raise FactError(f"unknown GICP information {information!r}; choose 'model' or 'small_gicp'")
-    source, _ = _gicp_cloud(source_pts, "source", voxel, num_neighbors, num_threads, prepared)
-    target, target_tree = _gicp_cloud(target_pts, "target", voxel, num_neighbors, num_threads, prepared)
+    source, _ = _gicp_cloud(source_pts, "source", voxel, num_neighbors, num_threads)
+    target, target_tree = _gicp_cloud(target_pts, "target", voxel, num_neighbors, num_threads)
     common = dict(max_correspondence_distance=max_corr, num_threads=num_threads, max_iterations=max_iter)
     if method == "gicp":
         res = small_gicp.align(target, source, target_tree, _init(init), registration_type="GICP", **common)
@@ -335,13 +336,13 @@ def reregister(
     init: np.ndarray,
     *,
     coarse: bool = False,
-    prepared: dict | None = None,
+    information: GicpInformation = "model",
     num_threads: int = 2,
 ) -> RegResult:
-    """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported).
-    ``prepared`` (a dict for one pair, see _gicp_cloud) shares the clouds' preparation between calls; in a forked
-    worker take ``num_threads=1`` (OpenMP's thread pool does not survive a fork)."""
-    quick = {"information": "small_gicp", "prepared": prepared, "num_threads": num_threads}  # only their T is used
+    """GICP as a fix: an optional coarse stage, the odometry stage, then the fine one (its fitness is reported;
+    its ``information`` as gicp's: "small_gicp" where only T is read). In a forked worker take ``num_threads=1``
+    (OpenMP's thread pool does not survive a fork)."""
+    quick = {"information": "small_gicp", "num_threads": num_threads}  # only their T is used
     guess = register(source, target, init, "gicp", **COARSE, **quick).T if coarse else init
     guess = register(source, target, guess, "gicp", **quick).T
-    return register(source, target, guess, "gicp", **FINE, prepared=prepared, num_threads=num_threads)
+    return register(source, target, guess, "gicp", **FINE, information=information, num_threads=num_threads)
