@@ -230,7 +230,7 @@ PREPARED_CLOUDS = 16
 _prepared: ContentCache = ContentCache(PREPARED_CLOUDS)
 
 
-def _gicp_cloud(points: np.ndarray, what: str, voxel: float | None, num_neighbors: int, num_threads: int):
+def prepared_cloud(points: np.ndarray, what: str, voxel: float | None, num_neighbors: int, num_threads: int):
     """small_gicp's downsampled cloud with covariances and its k-d tree, cached by content: a cloud registered
     again from other starts, or a scan that the next edge shares, is prepared once."""
     pts = _checked(points, what)
@@ -267,7 +267,7 @@ def gicp(
 
     Fitness and inlier RMSE are measured like Open3D's: nearest target neighbour within ``max_corr``.
     ``information='model'`` is the shared model (``pair_information``); ``'small_gicp'`` the method's
-    own Hessian (free: for stages whose information nobody reads). Prepared clouds are cached (_gicp_cloud).
+    own Hessian (free: for stages whose information nobody reads). Prepared clouds are cached (prepared_cloud).
     """
     import small_gicp
 
@@ -275,8 +275,8 @@ def gicp(
         raise FactError(f"unknown GICP method {method!r}; choose 'gicp' or 'vgicp'")
     if information not in ("model", "small_gicp"):
         raise FactError(f"unknown GICP information {information!r}; choose 'model' or 'small_gicp'")
-    source, _ = _gicp_cloud(source_pts, "source", voxel, num_neighbors, num_threads)
-    target, target_tree = _gicp_cloud(target_pts, "target", voxel, num_neighbors, num_threads)
+    source, _ = prepared_cloud(source_pts, "source", voxel, num_neighbors, num_threads)
+    target, target_tree = prepared_cloud(target_pts, "target", voxel, num_neighbors, num_threads)
     common = dict(max_correspondence_distance=max_corr, num_threads=num_threads, max_iterations=max_iter)
     if method == "gicp":
         res = small_gicp.align(target, source, target_tree, _init(init), registration_type="GICP", **common)

@@ -1,0 +1,138 @@
+"""CorAl (Adolfsson et al. 2021; the FACT paper's Sec. 2.1), the learned classifier's classical baseline.
+
+Per point of the registered pair, the differential entropy of its neighbourhood in the joint cloud and in its
+own cloud (radius r = d sin(alpha), d the distance to its own sensor, alpha the vertical resolution, clipped to
+[r_min, r_max]); per pair the paper's eq. 1 features H_joint = sum h_joint / |P01| and H_sep = sum h_own / |P01|
+over the points that count: those whose joint neighbourhood holds points of both clouds (the overlap) and whose
+own holds enough points for a covariance, less the lowest-entropy share (degenerate, near-planar neighbourhoods whose log-determinant swamps the mean). Too
+little overlap is reported, not guessed: CoralFeatures.enough_overlap. A logistic regression on (H_joint,
+H_sep) is the binary classifier; the ordinal form for the five classes stacks one per boundary ("class >= k").
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fact.errors import FactError
+from fact.features.local import gaussian_entropy, segment_covariances
+from fact.features.pair import align_pair, ball_neighbourhoods
+from fact.sensors import SensorModel
+
+
+@dataclass(frozen=True)
+class CoralSettings:
+    """CorAl's parameters (tuned on validation data, fact.baselines.coral.tune)."""
+
+    r_min_m: float = 0.3
+    r_max_m: float = 2.0
+    reject_share: float = 0.1  # of the overlapping points, the lowest joint entropies dropped
+    min_points: int = 6  # in a point's own neighbourhood, for its covariance to mean anything
+    min_overlap_share: float = 0.05  # of the points: less is too little overlap to judge
+    max_points: int = 6000  # points per cloud whose neighbourhoods are measured (a seeded random subset)
+    seed: int = 0
+
+
+@dataclass
+class CoralFeatures:
+    """One pair's CorAl measurement."""
+
+    h_joint: float  # H_joint, mean joint entropy per counted point (nats)
+    h_sep: float  # H_sep, mean own-cloud entropy per counted point
+    overlap_share: float  # of the measured points, those that count (both clouds near, enough points)
+    n_counted: int
+    enough_overlap: bool
+
+    @property
+    def gain(self) -> float:
+        """H_joint - H_sep: about zero for an aligned pair, growing with the misalignment."""
+        return self.h_joint - self.h_sep
+
+
+def coral_features(
+    target_pts: np.ndarray,
+    source_pts: np.ndarray,
+    T_target_source: np.ndarray,
+    sensor: SensorModel,
+    settings: CoralSettings = CoralSettings(),
+) -> CoralFeatures:
+    """CorAl's two features of a pair at the estimate T_target_source (both clouds in their sensor frames)."""
+    s = settings
+    if not (0 < s.r_min_m <= s.r_max_m and 0 <= s.reject_share < 1 and s.max_points >= 1):
+        raise FactError(f"bad CorAl settings {asdict(s)}")
+    pair = align_pair(target_pts, source_pts, T_target_source, sensor)
+    clouds, centres = (pair.p0, pair.p1), (pair.c0, pair.c1)
+    if min(len(c) for c in clouds) < 4:
+        raise FactError("CorAl needs at least 4 points in each cloud")
+    rng = np.random.default_rng(s.seed)
+    queries = [np.sort(rng.choice(len(c), min(len(c), s.max_points), replace=False)) for c in clouds]
+    joint = np.vstack(clouds)
+    side = np.r_[np.zeros(len(clouds[0]), np.int8), np.ones(len(clouds[1]), np.int8)]
+    h_joint, h_own, both = [], [], []
+    for i in (0, 1):
+        q = clouds[i][queries[i]]
+        r = np.clip(np.linalg.norm(q - centres[i], axis=1) * np.sin(sensor.vertical_resolution_rad),
+                    s.r_min_m, s.r_max_m)  # fmt: skip
+        flat, seg, starts = ball_neighbourhoods(joint, q, r)
+        v = joint[flat] - q[seg]
+        _, cov_joint = segment_covariances(v, starts)
+        n_own, cov_own = segment_covariances(v, starts, side[flat] == i)
+        h_joint.append(gaussian_entropy(cov_joint))
+        h_own.append(gaussian_entropy(cov_own))
+        other = np.add.reduceat((side[flat] != i).astype(np.int64), starts) if len(flat) else np.zeros(len(q), int)
+        both.append((other > 0) & (n_own >= s.min_points))
+    hj, ho, ov = np.concatenate(h_joint), np.concatenate(h_own), np.concatenate(both)
+    share = float(ov.mean())
+    keep = np.flatnonzero(ov)
+    if len(keep) and s.reject_share > 0:
+        keep = keep[np.argsort(hj[keep], kind="stable")[int(np.floor(s.reject_share * len(keep))) :]]
+    enough = share >= s.min_overlap_share and len(keep) >= 10
+    if not len(keep):
+        return CoralFeatures(float("nan"), float("nan"), share, 0, False)
+    return CoralFeatures(float(hj[keep].mean()), float(ho[keep].mean()), share, int(len(keep)), enough)
+
+
+def feature_matrix(features: list[CoralFeatures]) -> np.ndarray:
+    """(n, 2) rows (H_joint, H_sep), the classifiers' input."""
+    return np.array([[f.h_joint, f.h_sep] for f in features], np.float64).reshape(-1, 2)
+
+
+class CoralClassifier:
+    """Logistic regression on (H_joint, H_sep): binary (aligned or not), or ordinal over n classes (one
+    regression per boundary, P(class >= k); the class is the number of boundaries passed at 0.5)."""
+
+    def __init__(self, n_classes: int = 2, C: float = 1.0):
+        if n_classes < 2:
+            raise FactError("CorAl classifies into 2 or more classes")
+        self.n_classes, self.C = n_classes, C
+        self._models: list = []
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> CoralClassifier:
+        from sklearn.linear_model import LogisticRegression
+        from sklearn.pipeline import make_pipeline
+        from sklearn.preprocessing import StandardScaler
+
+        X, y = np.asarray(X, np.float64), np.asarray(y, np.int64)
+        if len(X) != len(y) or not np.isfinite(X).all():
+            raise FactError("CorAl is fitted on finite features, one row per label")
+        self._models = []
+        for k in range(1, self.n_classes):
+            above = (y >= k).astype(int)
+            if above.min() == above.max():  # one side empty: a constant answer
+                self._models.append(float(above[0]))
+                continue
+            model = make_pipeline(StandardScaler(), LogisticRegression(C=self.C))
+            self._models.append(model.fit(X, above))
+        return self
+
+    def p_at_least(self, X: np.ndarray) -> np.ndarray:
+        """(n, n_classes - 1) P(class >= k) for k = 1 .. n_classes - 1, made non-increasing in k."""
+        if not self._models:
+            raise FactError("CorAl classifier used before it was fitted")
+        X = np.asarray(X, np.float64)
+        cols = [np.full(len(X), m) if isinstance(m, float) else m.predict_proba(X)[:, 1] for m in self._models]
+        return np.minimum.accumulate(np.stack(cols, axis=1), axis=1)
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return (self.p_at_least(X) >= 0.5).sum(axis=1)
