@@ -29,7 +29,7 @@ STAGES = (
     ),
     ("fact.io",),
     ("fact.features", "fact.mapping"),
-    ("fact.sim",),
+    ("fact.sim", "fact.baselines"),
     ("fact.learn",),
     ("fact.predict", "fact.repair", "fact.triage"),
     ("fact.eval",),

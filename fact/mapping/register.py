@@ -1,4 +1,5 @@
-"""Registering a whole scene: odometry for the poses, then loop closures for the graph.
+"""Registering a whole scene: odometry for the poses, then loop closures for the graph, and the poses optimised
+with them.
 
 Nothing here reads the scene's ground truth. Loop candidates are the pairs that the odometry puts close
 together and that also look like one place (fact.mapping.place), registered from the odometry's relative
@@ -21,7 +22,7 @@ from fact.io.scene import Edge, Scan, Scene
 from fact.mapping.degeneracy import translation_constraint
 from fact.mapping.odometry import deskew_scans, estimate_odometry, odometry_edges_from
 from fact.mapping.place import MAX_DISTANCE, PlaceMatch, place_matches, scan_contexts, shift_distance
-from fact.mapping.posegraph import loop_candidates, register_loops
+from fact.mapping.posegraph import loop_candidates, optimise_pose_graph, register_loops
 from fact.mapping.registration import COARSE, COARSE_FIRST_MAX_CORR, RegMethod, crop_range, register
 from fact.sensors import SensorModel
 
@@ -90,7 +91,9 @@ def register_scene(
     progress: bool = True,
 ) -> Scene:
     """Replace the scene's estimated poses and graph by odometry (+ loop closures, see loop_edges) from its
-    scans. The odometry starts at the scene's first estimated pose; the ground truth (if any) is never read.
+    scans; with loop closures the poses are the graph's optimum (fact.mapping.posegraph.optimise_pose_graph,
+    the first pose held), as a SLAM back end delivers its map. The odometry starts at the scene's first
+    estimated pose; the ground truth (if any) is never read.
 
     With ``deskew``, scans with per-point times are deskewed as a mapping pipeline does: each by the odometry's
     constant-velocity prediction before it is registered, and the scene keeps them deskewed by the motion its
@@ -109,6 +112,8 @@ def register_scene(
             scene.scans, scene.sensor, poses, radius_m=loop_radius_m, min_gap=loop_min_gap, method=loop_method,
             place_recognition=place_recognition, progress=progress,
         )  # fmt: skip
+    if any(e.kind == "loop" for e in edges):  # the map a SLAM back end delivers: the graph's optimum
+        poses = optimise_pose_graph(poses, edges, fixed=(0,))
     scene.poses, scene.edges = poses, edges
     scene.validate()
     return scene

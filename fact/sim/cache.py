@@ -12,8 +12,9 @@ DEFAULT_CACHE = Path(os.environ.get("FACT_CACHE", Path.home() / ".cache" / "fact
 # Enters every cached scene's key: bump it when the simulator's output changes (2: HDL-64E's two laser blocks;
 # 3: car-like drives within the recipe's turning radius, yaw rate, lateral and longitudinal limits, the body on
 # a suspension; loops from the estimate and place recognition, never ground truth; scene.meta["vehicle"];
-# 4: the speedometer's Scene.speeds). The sensor model enters the key too (a preset's beams may change).
-SIMULATOR_VERSION = 4
+# 4: the speedometer's Scene.speeds; 5: registered poses optimised with the loop closures). The sensor model
+# enters the key too (a preset's beams may change).
+SIMULATOR_VERSION = 5
 
 
 def recipe_digest(recipe_path: Path) -> str:
