@@ -37,9 +37,7 @@ def test_coral_of_a_cloud_with_itself_counts_every_overlapping_point():
 
 
 def test_coral_reports_too_little_overlap():
-    target = surfaces(3)
-    far = surfaces(4) + [200.0, 0.0, 0.0]
-    f = coral_features(target, far, np.eye(4), HDL32E)
+    f = coral_features(surfaces(3), surfaces(4), from_xyz_rpy(200.0, 0, 0, 0, 0, 0), HDL32E)  # 200 m apart
     assert not f.enough_overlap and f.overlap_share < 0.05
 
 
@@ -83,3 +81,20 @@ def test_cloud_distances_of_a_cloud_and_its_translate():
     assert d.sinkhorn == pytest.approx(0.5 * t @ t, rel=1e-3)
     same = cloud_distances(grid, grid + rng.normal(scale=1e-9, size=grid.shape), np.eye(4))
     assert same.chamfer_m < 1e-8 and abs(same.sinkhorn) < 1e-6
+
+
+def test_every_baseline_is_cross_validated_into_the_classes():
+    from fact.baselines.measures import SCORES, baseline_predictions
+
+    rng = np.random.default_rng(8)
+    true = np.repeat(np.arange(5), 12)
+    rows = []
+    for y in true:  # every measure grows with the class, one row per pair
+        row = {name: float(y) + rng.normal(scale=0.05) for name in SCORES}
+        row.update(coral_h_joint=float(y) + rng.normal(scale=0.05), coral_h_sep=rng.normal(scale=0.05))
+        rows.append(row)
+    rows[0]["point_rmse"] = np.inf  # no inlier: counted as the worst
+    preds = baseline_predictions(rows, true, 5)
+    assert set(preds) == {"coral", *SCORES}
+    for name, pred in preds.items():
+        assert (pred == true).mean() > 0.9, name

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
+from fact.baselines.classical import classify, cross_validated, entropy_gain, fit_thresholds
 from fact.errors import FactError
-from fact.eval.classical import classify, cross_validated, entropy_gain, fit_thresholds
 from fact.features.local import FEATURE_INDEX
 
 

@@ -102,7 +102,7 @@ class CoralClassifier:
     """Logistic regression on (H_joint, H_sep): binary (aligned or not), or ordinal over n classes (one
     regression per boundary, P(class >= k); the class is the number of boundaries passed at 0.5)."""
 
-    def __init__(self, n_classes: int = 2, C: float = 1.0):
+    def __init__(self, n_classes: int = 2, C: float = 10.0):
         if n_classes < 2:
             raise FactError("CorAl classifies into 2 or more classes")
         self.n_classes, self.C = n_classes, C
@@ -122,7 +122,8 @@ class CoralClassifier:
             if above.min() == above.max():  # one side empty: a constant answer
                 self._models.append(float(above[0]))
                 continue
-            model = make_pipeline(StandardScaler(), LogisticRegression(C=self.C))
+            # balanced: each boundary's P = 0.5 sits between its two sides, however many pairs each holds
+            model = make_pipeline(StandardScaler(), LogisticRegression(C=self.C, class_weight="balanced"))
             self._models.append(model.fit(X, above))
         return self
 
