@@ -68,9 +68,9 @@ eval: $(STAMP)
 	$(VENV)/bin/fact eval $(call simulated,$(EVAL_RECIPES)) --out eval --features eval/features $(EVAL_ARGS)
 	$(VENV)/bin/fact eval $(call simulated,$(ERROR_RECIPES)) --out eval/errors --features eval/errors/features $(EVAL_ARGS)
 	$(VENV)/bin/fact probe $(REAL_PAIR)/target.ply $(REAL_PAIR)/source.ply --transform $(REAL_PAIR)/T_target_source.txt \
-	  --sensor hdl32 --per-class 20 --out eval/real $(EVAL_ARGS)
+	  --sensor hdl32 --per-class 20 --baselines --out eval/real $(EVAL_ARGS)
 	$(VENV)/bin/fact probe $(REAL_OS)/scan_0.ply $(REAL_OS)/scan_1.ply --transform $(REAL_OS)/T_0_1.txt \
-	  --sensor os128 --per-class 20 --out eval/real_os128 $(EVAL_ARGS)
+	  --sensor os128 --per-class 20 --baselines --out eval/real_os128 $(EVAL_ARGS)
 
 # The viewer's speed targets on the cached demo scene, in headless chromium: startup, select, snap and a
 # whole-scene prediction on an unpredicted copy (minutes); a table on stdout, the numbers in bench_viewer.json.
