@@ -103,3 +103,25 @@ def test_a_simulated_drive_with_raw_sweeps_is_deskewed_by_its_odometry():
         true = deskew(kept[k].points, kept[k].times, sweep_twist(scene.gt_poses, scene.timestamps, k))
         assert np.abs(scene.scans[k].points - true).max() < 0.02
     assert max(scene.true_epsilon(e) for e in scene.edges) < 0.05
+
+
+@pytest.mark.parametrize("deskewed", [True, False])
+def test_an_errors_drive_with_raw_sweeps_is_deskewed_by_its_odometry_unless_the_recipe_keeps_them_raw(deskewed):
+    from pathlib import Path
+
+    from fact.sim.recipe import load_recipe
+    from fact.sim.simulate import simulate_scans, simulate_scene
+
+    rec = load_recipe(Path(__file__).resolve().parent.parent / "scenes" / "tiny.yaml")
+    rec = rec.model_copy(update={"lidar": {**rec.lidar, "sweep_motion": True},
+                                 "registration": rec.registration.model_copy(update={"method": "perturbed",
+                                                                                     "deskew": deskewed})})  # fmt: skip
+    raw = simulate_scans(rec, progress=False).scans
+    scene = simulate_scene(rec, progress=False)
+    assert len(scene.edges) and all(e.kind in ("odometry", "loop") for e in scene.edges)
+    for k in (1, len(raw) - 1):
+        true = deskew(raw[k].points, raw[k].times, sweep_twist(scene.gt_poses, scene.timestamps, k))
+        if deskewed:  # by the estimated motion: within a few mm of the true motion's
+            assert scene.scans[k].times is None and np.abs(scene.scans[k].points - true).max() < 0.02
+        else:
+            assert np.array_equal(scene.scans[k].points, raw[k].points)

@@ -109,7 +109,9 @@ class RegistrationSpec(_Strict):
     # Loop candidates come from the estimated poses, never the ground truth; place recognition (Scan Context,
     # fact.mapping.place) confirms them and finds the revisits that drift hides. Perturbed graphs: unused.
     place_recognition: bool = True
-    deskew: bool = True  # with lidar.sweep_motion: the odometry deskews the raw sweeps, the scene keeps them so
+    # with lidar.sweep_motion: the odometry deskews the raw sweeps and the scene keeps them so (perturbed graphs
+    # too: GICP odometry estimates the motion that deskews them, its poses are not kept)
+    deskew: bool = True
 
 
 _CAR = VehicleLimits()

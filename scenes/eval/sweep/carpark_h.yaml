@@ -14,6 +14,7 @@ drive:
 registration:
   method: perturbed
   loop_radius_m: 0
+  deskew: false  # raw sweeps, as KITTI's
 lidar:
   sweep_motion: true
 actors:

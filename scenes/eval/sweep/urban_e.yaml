@@ -15,6 +15,7 @@ registration:
   method: perturbed
   loop_radius_m: 8
   loop_min_gap: 30
+  deskew: false  # raw sweeps, as KITTI's
 lidar:
   sweep_motion: true
 actors:

@@ -1,0 +1,23 @@
+# Held-out errors drive with realistic sweeps, deskewed as a mapping pipeline does (by the motion GICP odometry
+# estimates; scenes/eval/sweep/ holds the raw ones): the first-draw recipe of scenes/eval/errors/urban_k.yaml, each firing from
+# its own pose along the drive (then deskewed) and moving actors (docs/MODEL_CARD.md, "Realistic sweeps").
+name: sweep-deskewed-errors-urban-k
+seed: 35
+sensor: hdl64
+world:
+  style: urban
+  seed: 35
+  length_m: 300
+drive:
+  speed_mps: 9
+  n_scans: 60
+  scan_every: 1
+registration:
+  method: perturbed
+  loop_radius_m: 0
+  deskew: true
+lidar:
+  sweep_motion: true
+actors:
+  vehicles_per_km: 15
+  pedestrians_per_km: 40
