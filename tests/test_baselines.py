@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fact.baselines.coral import CoralClassifier, CoralSettings, coral_features, feature_matrix
+from fact.baselines.coral import CoralClassifier, CoralSettings, coral_features
 from fact.geometry import from_xyz_rpy
 from fact.sensors import HDL32E
 
@@ -51,7 +51,6 @@ def test_binary_and_ordinal_classifiers_recover_separable_classes():
     assert (ordinal.predict(X) == y).mean() > 0.95
     p = ordinal.p_at_least(X)
     assert p.shape == (len(y), 2) and (np.diff(p, axis=1) <= 0).all()
-    assert feature_matrix([]).shape == (0, 2)
 
 
 def test_residuals_are_zero_at_the_truth_and_the_plane_residual_sees_only_the_normal_offset():

@@ -93,11 +93,6 @@ def coral_features(
     return CoralFeatures(float(hj[keep].mean()), float(ho[keep].mean()), share, int(len(keep)), enough)
 
 
-def feature_matrix(features: list[CoralFeatures]) -> np.ndarray:
-    """(n, 2) rows (H_joint, H_sep), the classifiers' input."""
-    return np.array([[f.h_joint, f.h_sep] for f in features], np.float64).reshape(-1, 2)
-
-
 class CoralClassifier:
     """Logistic regression on (H_joint, H_sep): binary (aligned or not), or ordinal over n classes (one
     regression per boundary, P(class >= k); the class is the number of boundaries passed at 0.5)."""

@@ -6,9 +6,9 @@ import numpy as np
 from tqdm import tqdm
 
 from fact.geometry import relative, se3_log
+from fact.io.deskewing import deskew_times
 from fact.io.scene import Scene
 from fact.mapping.deskew import sweep_twist
-from fact.io.deskewing import deskew_times
 from fact.mapping.injected import perturbed_graph
 from fact.mapping.odometry import deskew_scans, estimate_odometry
 from fact.mapping.register import register_scene
