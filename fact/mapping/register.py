@@ -78,6 +78,19 @@ def loop_edges(
     return sorted(edges, key=lambda e: (e.source, e.target))
 
 
+def scene_odometry(scene: Scene, method: str = "gicp", deskew: bool = False, progress: bool = True):
+    """(scans, poses, registrations) of the scene's odometry, from its first estimated pose. With ``deskew``,
+    scans with per-point times are deskewed as it goes (the constant-velocity prediction) and handed back
+    deskewed by the motion the estimated poses imply (fact.mapping.odometry.deskew_scans); else as they were."""
+    times = None
+    if deskew and any(s.times is not None for s in scene.scans):
+        times = deskew_times(scene.sensor, len(scene), scene.timestamps)
+    poses, results = estimate_odometry(scene.scans, scene.sensor, method, start_pose=scene.poses[0], times=times,
+                                       progress=progress)  # fmt: skip
+    scans = deskew_scans(scene.scans, poses, times) if times is not None else scene.scans
+    return scans, poses, results
+
+
 def register_scene(
     scene: Scene,
     *,
@@ -99,13 +112,8 @@ def register_scene(
     constant-velocity prediction before it is registered, and the scene keeps them deskewed by the motion its
     estimated poses imply (fact.mapping.odometry.deskew_scans); the loops are registered on those.
     """
-    times = None
-    if deskew and any(s.times is not None for s in scene.scans):
-        times = deskew_times(scene.sensor, len(scene), scene.timestamps)
-    poses, results = estimate_odometry(scene.scans, scene.sensor, method, start_pose=scene.poses[0], times=times,
-                                       progress=progress)  # fmt: skip
-    if times is not None:
-        scene.scans = deskew_scans(scene.scans, poses, times)
+    scans, poses, results = scene_odometry(scene, method, deskew, progress)
+    scene.scans = scans
     edges = odometry_edges_from(results)
     if loops:
         edges += loop_edges(

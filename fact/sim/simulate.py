@@ -6,12 +6,10 @@ import numpy as np
 from tqdm import tqdm
 
 from fact.geometry import relative, se3_log
-from fact.io.deskewing import deskew_times
 from fact.io.scene import Scene
 from fact.mapping.deskew import sweep_twist
 from fact.mapping.injected import perturbed_graph
-from fact.mapping.odometry import deskew_scans, estimate_odometry
-from fact.mapping.register import register_scene
+from fact.mapping.register import register_scene, scene_odometry
 from fact.sensors import get_sensor
 from fact.sim.actors import actors_mesh, place_actors
 from fact.sim.lidar import RayScene
@@ -69,15 +67,6 @@ def sensor_speeds(poses: np.ndarray, times: np.ndarray) -> np.ndarray:
     return np.maximum(np.concatenate([[2 * mean[0] - inner[0]], inner, [2 * mean[-1] - inner[-1]]]), 0.0)
 
 
-def deskewed_by_odometry(scene: Scene, progress: bool = True) -> list:
-    """The scans deskewed by the motion GICP odometry estimates from them (fact.mapping.register's deskew,
-    without keeping the odometry's poses or edges)."""
-    times = deskew_times(scene.sensor, len(scene), scene.timestamps)
-    poses, _ = estimate_odometry(scene.scans, scene.sensor, "gicp", start_pose=scene.poses[0], times=times,
-                                 progress=progress)  # fmt: skip
-    return deskew_scans(scene.scans, poses, times)
-
-
 def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     """Simulate the recipe's drive and register it (odometry + loop closures) into estimated poses."""
     scene = simulate_scans(recipe, progress)
@@ -85,7 +74,7 @@ def simulate_scene(recipe: Recipe, progress: bool = True) -> Scene:
     loops = {"loops": reg.loop_radius_m > 0, "loop_radius_m": reg.loop_radius_m, "loop_min_gap": reg.loop_min_gap}
     if reg.method == "perturbed":
         if recipe.effects().sweep_motion and reg.deskew:  # as a mapping pipeline does: by the motion it estimates
-            scene.scans = deskewed_by_odometry(scene, progress)
+            scene.scans = scene_odometry(scene, "gicp", deskew=True, progress=progress)[0]  # its poses not kept
         return perturbed_graph(scene, seed=recipe.seed, **loops)
     return register_scene(scene, method=reg.method, **loops, place_recognition=reg.place_recognition,
                           deskew=reg.deskew, progress=progress)  # fmt: skip
