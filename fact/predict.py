@@ -7,6 +7,7 @@ import json
 import math
 import multiprocessing as mp
 import os
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, replace
@@ -106,14 +107,19 @@ class Predictor:
     def n_points(self) -> int:
         return self.loaded.config.npoints
 
-    def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
-        """The pair's network input and diagnostics."""
+    @property
+    def feature_options(self) -> dict:
+        """extract_pair_features' options from the feature settings the weights store (samples, Sinkhorn cap,
+        cloud cap) and the insufficient-overlap rule."""
         settings = self.loaded.meta.get("feature_settings") or {}
         n = settings.get("n_samples", 1024)
+        return {"n_samples": n, "min_covisible": max(1, n // COVISIBLE_REPEATS),
+                "sinkhorn_max_points": settings.get("sinkhorn_max_points"), "max_points": settings.get("max_points")}  # fmt: skip
+
+    def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
+        """The pair's network input and diagnostics."""
         return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
-                                     n_samples=n, min_covisible=max(1, n // COVISIBLE_REPEATS),
-                                     sinkhorn_max_points=settings.get("sinkhorn_max_points"),
-                                     max_points=settings.get("max_points"))  # fmt: skip
+                                     **self.feature_options)  # fmt: skip
 
     def probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
         """(n, n_classes) class probabilities of network inputs, coords (n, 2m, 3) and features (n, 2m, 8)
@@ -204,6 +210,17 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
                 callback(k + 1, len(edges))
     flush()
     return out
+
+
+def measured_predict_scene(scene: Scene, predictor: Predictor, **options) -> tuple[list[Scored], float, float]:
+    """predict_scene, with its wall time (s) and the peak memory (GB) of the process and its workers together."""
+    from fact.memory import PeakMemory
+
+    with PeakMemory() as mem:
+        t0 = time.perf_counter()
+        preds = predict_scene(scene, predictor, **options)
+        seconds = time.perf_counter() - t0
+    return preds, seconds, mem.peak_gb
 
 
 class Stopped(Exception):

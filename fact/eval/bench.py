@@ -4,7 +4,6 @@ per-pair time against points per scan, and a whole scene's throughput and peak m
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -90,7 +89,7 @@ def time_pairs(pairs: list[Pair], progress: bool = True, desc: str = "bench", **
         for k, v in f.timings.items():
             if k != "total":
                 stages.setdefault(k, []).append(v)
-    return {"per_pair_s": _stats(totals), "stages_s": {k: _stats(v) for k, v in stages.items()}}
+    return {"per_pair_s": _stats(totals), "stages_s": {k: _stats(v) for k, v in stages.items()}, "pairs_s": totals}
 
 
 def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
@@ -120,25 +119,11 @@ def scaling_exponent(rows: list[dict]) -> float:
 def scene_throughput(scene, model: str = "pcr", progress: bool = True) -> dict:
     """`fact predict`'s work on a scene (features, registration drift, network): edges per second and the peak
     memory of the process and its workers together."""
-    from fact.memory import PeakMemory
-    from fact.predict import Predictor, predict_scene
+    from fact.predict import Predictor, measured_predict_scene
 
-    predictor = Predictor(model)
-    with PeakMemory() as mem:
-        t0 = time.perf_counter()
-        preds = predict_scene(scene, predictor, progress=progress)
-        dt = time.perf_counter() - t0
+    preds, dt, peak_gb = measured_predict_scene(scene, Predictor(model), progress=progress)
     return {"scene": scene.name, "edges": len(preds), "seconds": dt, "edges_per_s": len(preds) / dt,
-            "peak_memory_gb": mem.peak_gb}  # fmt: skip
-
-
-def model_feature_settings(model: str = "pcr") -> dict:
-    """The feature settings a model's weights store (n_samples, Sinkhorn cap, cloud cap), as extract takes them."""
-    from fact.learn.weights import load_model
-
-    s = load_model(model).meta.get("feature_settings") or {}
-    return {"n_samples": s.get("n_samples", 1024), "sinkhorn_max_points": s.get("sinkhorn_max_points"),
-            "max_points": s.get("max_points")}  # fmt: skip
+            "peak_memory_gb": peak_gb}  # fmt: skip
 
 
 def warm_up() -> None:
@@ -158,11 +143,14 @@ def run_bench(n_pairs: int = 5, *, sensor: str = "hdl32", reference_pairs: int =
               progress: bool = True) -> dict:  # fmt: skip
     """Every figure of `fact bench` (see the module doc); optionally written as JSON and the sweep as a PNG.
 
-    ``settings``: extract_pair_features options (default the shipped model's feature settings). Throughput: on
+    ``settings``: extract_pair_features options (default the shipped model's, Predictor.feature_options). Throughput: on
     ``throughput_scene`` (a scene folder), else on a simulated drive of ``throughput_scans`` scans (0: none)."""
     from fact.features.reference import reference_pair_features
 
-    settings = model_feature_settings() if settings is None else settings
+    if settings is None:
+        from fact.predict import Predictor
+
+        settings = Predictor("pcr").feature_options
     warm_up()
     scenes = bench_scenes(n_pairs, sensor)
     pairs = scene_pairs(scenes)[:n_pairs]
@@ -174,10 +162,9 @@ def run_bench(n_pairs: int = 5, *, sensor: str = "hdl32", reference_pairs: int =
                for p in tqdm(sub, desc="reference", unit="pair", disable=not progress)]  # fmt: skip
         # The reference computes every feature exactly (no caps): the same output as the fast pipeline uncapped.
         exact = time_pairs(sub, False, **{**settings, "sinkhorn_max_points": None, "max_points": None})
-        shipped = time_pairs(sub, False, **settings)
         out["reference"] = {"n_pairs": len(sub), "per_pair_s": _stats(ref), "fast_exact_per_pair_s": exact["per_pair_s"],
                             "ratio_exact": float(np.median(ref) / exact["per_pair_s"]["median"]),
-                            "ratio": float(np.median(ref) / shipped["per_pair_s"]["median"])}  # fmt: skip
+                            "ratio": float(np.median(ref) / np.median(out["pairs_s"][: len(sub)]))}  # fmt: skip
     if sweep:
         dense, dense_sensor = dense_pairs(sweep_pairs)
         rows = points_sweep(dense, sweep, progress, **{**settings, "max_points": None})

@@ -50,7 +50,7 @@ def probe_pair(
         raise FactError("the source scan has no returns")
     rng = np.random.default_rng(seed)
     at_T, _ = predictor.score_pair(target, source, T, sensor)
-    rows = []
+    rows, measures = [], []
     for T_est, eps in tqdm(errors_around(T, src, per_class, rng), desc="probe", unit="pair", disable=not progress):
         probs, f = predictor.score_pair(target, source, T_est, sensor)
         p = summarise(probs, 0, 1, "probe")
@@ -58,8 +58,8 @@ def probe_pair(
                      "expected_error_m": p.expected_error_m, "probabilities": p.probabilities,
                      "entropy_gain": entropy_gain(f.features), "T_target_source": T_est.tolist()})  # fmt: skip
         if baselines:
-            rows[-1].update({k: v if np.isfinite(v) else None
-                             for k, v in pair_measures(target, source, T_est, sensor).items()})  # fmt: skip
+            measures.append(pair_measures(target, source, T_est, sensor))
+            rows[-1].update({k: v if np.isfinite(v) else None for k, v in measures[-1].items()})  # JSON-safe
     true = np.array([r["true_class"] for r in rows])
     pred = np.array([r["predicted_class"] for r in rows])
     p_bad = np.array([sum(r["probabilities"][BAD_CLASS:]) for r in rows])
@@ -68,8 +68,7 @@ def probe_pair(
     baseline = {k: v for k, v in class_figures(true, classical, N_CLASSES).items() if k != "score"}
     others = {}
     if baselines:
-        numeric = [{k: np.nan if v is None else v for k, v in r.items()} for r in rows]
-        for name, pred_k in baseline_predictions(numeric, true, N_CLASSES, seed=seed).items():
+        for name, pred_k in baseline_predictions(measures, true, N_CLASSES, seed=seed).items():
             others[name] = {k: v for k, v in class_figures(true, pred_k, N_CLASSES).items() if k != "score"}
     return {"model": predictor.name, "model_id": predictor.model_id, "sensor": sensor.name, "seed": seed,
             "per_class": per_class, "at_transform": {"predicted_class": ref.predicted_class,

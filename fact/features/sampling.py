@@ -27,8 +27,9 @@ def farthest_point_sampling(points: np.ndarray, k: int, start: int = 0) -> np.nd
 
 @numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf", "nsz"})
 def _fps(p, m, start):
-    """FPS loop: squared distances in float64, (dx^2 + dy^2) + dz^2 (never contracted), the first of equal
-    maxima. The distance update and the maximum vectorise; the maximum's index is found after."""
+    """FPS loop: squared distances in float64, (dx^2 + dy^2) + dz^2 (never contracted, so the samples are
+    those of the plain numpy loop), the first of equal maxima: the maximum is found in the update's pass, its index
+    after it."""
     n = p.shape[0]
     x, y, z = p[:, 0].copy(), p[:, 1].copy(), p[:, 2].copy()
     dist = np.full(n, np.inf)

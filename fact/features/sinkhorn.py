@@ -156,6 +156,11 @@ def epsilon_schedule(diameter: float, blur: float, scaling: float, p: int = 2) -
     return [diameter**p] + [float(np.exp(e)) for e in steps] + [blur**p]
 
 
+def _starts(counts: np.ndarray) -> np.ndarray:
+    """Where each of the concatenated segments of these lengths starts."""
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
 def _segment_extent(points: np.ndarray, starts: np.ndarray, counts: np.ndarray, sel: np.ndarray):
     """Per-coordinate min and max of the segments sel (all non-empty)."""
     nz = np.flatnonzero(counts > 0)  # reduceat needs the starts of every non-empty segment
@@ -193,8 +198,7 @@ def sinkhorn_divergences(
     x_counts, y_counts = np.asarray(x_counts, np.int64), np.asarray(y_counts, np.int64)
     K = len(x_counts)
     out = np.full(K, empty_value, np.float64)
-    xs = np.concatenate([[0], np.cumsum(x_counts)[:-1]]).astype(np.int64)
-    ys = np.concatenate([[0], np.cumsum(y_counts)[:-1]]).astype(np.int64)
+    xs, ys = _starts(x_counts), _starts(y_counts)
     ok = np.flatnonzero((x_counts > 0) & (y_counts > 0))
     if len(ok) == 0:
         return out
@@ -202,7 +206,7 @@ def sinkhorn_divergences(
     schedules = [epsilon_schedule(float(d), blur, scaling) for d in _diameters(x, xs, x_counts, y, ys, y_counts, ok)]
     eps_count = np.zeros(K, np.int64)
     eps_count[ok] = [len(s) for s in schedules]
-    eps_start = np.concatenate([[0], np.cumsum(eps_count)[:-1]]).astype(np.int64)
+    eps_start = _starts(eps_count)
     c, bias, mant = _constants(dtype)
     args = (np.ascontiguousarray(x, c.dtype), xs, x_counts, np.ascontiguousarray(y, c.dtype), ys, y_counts,
             np.concatenate(schedules).astype(c.dtype), eps_start, eps_count)  # fmt: skip
