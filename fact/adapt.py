@@ -9,7 +9,7 @@ scan with an adapting one, so that the check sees places and clouds the adaptati
 split, whose checking pairs share scans with adapting ones, let a fine-tune that overfitted one drive pass its
 check). Three candidates are scored
 on the checking third by the training selection score (0.7 exact + 0.3 mean-class accuracy; ties by the
-negative log likelihood):
+negative log likelihood; a fine-tune must lead the recalibration by one standard error, `choose_candidate`):
 - ``start``: the starting model unchanged;
 - ``recalibrate``: matrix scaling of the pooled output (fact.eval.calibration.fit_recalibration) fitted on
   the adapting samples; the network and trees unchanged;
@@ -43,7 +43,6 @@ from fact.mapping.injected import errors_around, scan_returns
 from fact.predict import Predictor, parallel_edge_features
 
 Method = Literal["auto", "recalibrate", "fine-tune"]
-CANDIDATES = ("start", "recalibrate", "fine-tune")
 ROLES = {0: "adapts", 1: "checks", -1: "left out"}  # of an anchor (checking_anchors)
 
 
@@ -148,6 +147,20 @@ def _figures(probs: np.ndarray, labels: np.ndarray) -> dict:
             "ece": expected_calibration_error(probs, labels)}  # fmt: skip
 
 
+def choose_candidate(checked: dict) -> str:
+    """The candidate to write, from each one's figures on the checking pairs: the best selection score (ties by
+    the negative log likelihood), except that a fine-tune leading the recalibration by less than one standard
+    error of the checking accuracy gives way to it: the recalibration leaves the network as it was, so it cannot
+    forget what the start knew, and so small a lead on the checking pairs is as likely chance as a gain."""
+    best = max(checked, key=lambda k: (round(checked[k]["score"], 6), -checked[k]["nll"]))
+    if best == "fine-tune" and "recalibrate" in checked:
+        f, r = checked["fine-tune"], checked["recalibrate"]
+        se = float(np.sqrt(f["accuracy"] * (1 - f["accuracy"]) / max(f["n"], 1)))
+        if f["score"] - r["score"] < se and r["score"] > checked["start"]["score"]:
+            return "recalibrate"
+    return best
+
+
 def _probabilities(predictor: Predictor, s: Samples, mask: np.ndarray, batch: int = 16) -> np.ndarray:
     """The model's class probabilities of the samples in ``mask``, a batch at a time."""
     idx = np.flatnonzero(mask)
@@ -214,8 +227,7 @@ def adapt_model(
         net.model.load_state_dict(state)
         p = Predictor(_without_recalibration(net), threads=None)
         checked["fine-tune"] = _figures(_probabilities(p, samples, c), samples.labels[c])
-    allowed = [k for k in CANDIDATES if k in checked and (settings.method == "auto" or k in ("start", settings.method))]
-    best = max(allowed, key=lambda k: (round(checked[k]["score"], 6), -checked[k]["nll"]))
+    best = choose_candidate({k: v for k, v in checked.items() if settings.method == "auto" or k in ("start", settings.method)})
     entries: dict = {"adaptation": {**provenance, "settings": asdict(settings), "date": date.today().isoformat(),
                                     "start_model": str(start), "start_model_id": loaded.model_id,
                                     "n_samples": len(samples), "n_adapting": int(a.sum()), "n_checking": int(c.sum()),

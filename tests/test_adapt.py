@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from fact.adapt import AdaptSettings, adapt_scene, checking_anchors, injected_edges
+from fact.adapt import AdaptSettings, adapt_scene, checking_anchors, choose_candidate, injected_edges
 from fact.errors import FactError
 from fact.geometry import N_CLASSES, pcr_class
 from fact.io.scene import Edge
@@ -30,6 +30,24 @@ def test_the_last_third_checks_and_shares_no_scan_with_the_adapting_anchors():
     # too few to keep them apart: the shared one checks rather than none
     assert checking_anchors(chain[:3]).tolist() == [0, 0, 1]
     assert checking_anchors(chain[:2]).tolist() == [0, 1]
+
+
+def test_a_fine_tune_must_lead_the_recalibration_by_a_standard_error():
+    def figures(accuracy, score, nll=1.0, n=121):
+        return {"n": n, "accuracy": accuracy, "score": score, "nll": nll}
+
+    checked = {"start": figures(0.84, 0.80), "recalibrate": figures(0.86, 0.83, 0.5), "fine-tune": figures(0.86, 0.85)}
+    # the lead 0.02 is under one standard error, sqrt(0.86 * 0.14 / 121) = 0.0315
+    assert choose_candidate(checked) == "recalibrate"
+    assert choose_candidate({**checked, "fine-tune": figures(0.90, 0.87)}) == "fine-tune"  # 0.04 > 0.027
+    # the same lead on many checking pairs is no longer chance
+    many = {k: {**v, "n": 2000} for k, v in checked.items()}
+    assert choose_candidate(many) == "fine-tune"
+    # a recalibration no better than the start does not take the place of a fine-tune that is
+    assert choose_candidate({**checked, "recalibrate": figures(0.84, 0.80)}) == "fine-tune"
+    # without a fine-tune the best score wins, ties by the lower negative log likelihood
+    assert choose_candidate({"start": figures(0.8, 0.8, 0.9), "recalibrate": figures(0.8, 0.8, 0.7)}) == "recalibrate"
+    assert choose_candidate({"start": figures(0.8, 0.81), "recalibrate": figures(0.8, 0.8)}) == "start"
 
 
 def test_settings_and_too_few_anchors_are_refused(monkeypatch):

@@ -7,13 +7,20 @@ from collections.abc import Callable
 import torch
 import torch.nn.functional as F
 
+from fact.learn.distributed import global_normaliser
+
+
+def weighted_mean(per_sample: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
+    """The batch mean sum(w l) / sum(w) (w = 1 without weights); in a distributed run the denominator is the
+    global batch's (fact.learn.distributed.global_normaliser)."""
+    if weights is None:
+        return per_sample.sum() / global_normaliser(per_sample.new_tensor(float(per_sample.numel())))
+    return (weights * per_sample).sum() / global_normaliser(weights.sum())
+
 
 def _mean(per_sample: torch.Tensor, target: torch.Tensor, class_weights: torch.Tensor | None) -> torch.Tensor:
     """Batch mean, or the class-weighted mean sum(w_y l) / sum(w_y)."""
-    if class_weights is None:
-        return per_sample.mean()
-    w = class_weights.to(per_sample)[target]
-    return (w * per_sample).sum() / w.sum()
+    return weighted_mean(per_sample, None if class_weights is None else class_weights.to(per_sample)[target])
 
 
 def wasserstein_per_sample(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -52,15 +59,12 @@ def fact_loss(
 def distillation_loss(logits: torch.Tensor, teacher_probs: torch.Tensor) -> torch.Tensor:
     """KL(teacher || student) per sample, batch mean: keeps a fine-tuned network near its teacher's calls."""
     logp = F.log_softmax(logits, dim=-1)
-    return F.kl_div(logp, teacher_probs.to(logp), reduction="none").sum(dim=-1).mean()
+    return weighted_mean(F.kl_div(logp, teacher_probs.to(logp), reduction="none").sum(dim=-1))
 
 
 def regression_loss(pred_eps: torch.Tensor, eps: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
     """Mean squared error between the regression head's epsilon (after softplus) and the true epsilon."""
-    per = (pred_eps - eps.to(pred_eps)) ** 2
-    if weights is None:
-        return per.mean()
-    return (weights * per).sum() / weights.sum()
+    return weighted_mean((pred_eps - eps.to(pred_eps)) ** 2, weights)
 
 
 def get_loss(head: str, class_weights: torch.Tensor | None = None) -> Callable[[torch.Tensor, dict], torch.Tensor]:

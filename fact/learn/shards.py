@@ -258,9 +258,11 @@ class FeatureDataset(Dataset):
     ``drop_sources`` leaves out items by folder and source, e.g. {folder: ["odometry"]}: registrations
     on weakly constrained scans whose slides the features cannot see.
 
-    ``n_points`` subsamples each sample's points (the ``small`` config uses 1024 of 2048): a fresh random
-    choice on every access when ``augment`` is on, otherwise a fixed choice per sample key. ``augment``
-    also rotates the coordinates about the z axis through the origin by a random angle. The features
+    ``n_points`` subsamples each sample's points (the ``small`` config uses 1024 of 2048): with ``augment`` a
+    random choice drawn from (``draw_seed``, the sample's index), so that an epoch's draws depend on neither
+    the order of access nor the process (fact.learn.train sets ``draw_seed`` per epoch), otherwise a fixed
+    choice per sample key. ``augment`` also rotates the coordinates about the z axis through the origin by
+    an angle drawn the same way. The features
     need no change: they are invariant to a rigid motion of the whole pair (entropies, Sinkhorn
     divergence, co-visibility, weights, cloud flag), and the range ||p|| is measured from that origin.
     """
@@ -292,6 +294,7 @@ class FeatureDataset(Dataset):
         if self.n_points > self.meta.n_points:
             raise FactError(f"n_points {self.n_points} exceeds the shards' {self.meta.n_points}")
         self.augment = augment
+        self.draw_seed = 0
         wanted = None if scenes is None else set(scenes)
         parts: list[dict[str, np.ndarray]] = []
         for root in roots:
@@ -321,23 +324,20 @@ class FeatureDataset(Dataset):
         """Scene of each sample (n,) str."""
         return self.arrays["scene_id"]
 
-    def _choice(self, i: int) -> torch.Tensor | None:
-        n_all = self.meta.n_points
-        if self.n_points == n_all:
-            return None
-        gen = None
-        if not self.augment:
-            gen = torch.Generator().manual_seed(zlib.crc32(str(self.arrays["key"][i]).encode()))
-        return torch.randperm(n_all, generator=gen)[: self.n_points]
+    def _generator(self, i: int) -> torch.Generator:
+        if self.augment:
+            return torch.Generator().manual_seed(self.draw_seed * 1_000_003 + i)
+        return torch.Generator().manual_seed(zlib.crc32(str(self.arrays["key"][i]).encode()))
 
     def __getitem__(self, i: int) -> dict:
         coords = torch.from_numpy(self.arrays["coords"][i])
         features = torch.from_numpy(self.arrays["features"][i])
-        idx = self._choice(i)
-        if idx is not None:
+        gen = self._generator(i)
+        if self.n_points != self.meta.n_points:
+            idx = torch.randperm(self.meta.n_points, generator=gen)[: self.n_points]
             coords, features = coords[idx], features[idx]
         if self.augment:
-            coords = coords @ _rotation_z(float(torch.rand(()) * 2 * math.pi)).T
+            coords = coords @ _rotation_z(float(torch.rand((), generator=gen) * 2 * math.pi)).T
         return {
             "coords": coords,
             "features": features,

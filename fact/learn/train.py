@@ -5,7 +5,9 @@ epoch), last.pt (after every epoch: model, optimiser, scheduler, epoch, best sco
 new best validation score 0.7 accuracy + 0.3 mean-class accuracy) and model.pt (the best weights with metadata,
 see fact.learn.weights). Every file is written atomically, so training can be killed at any moment and resumed with
 the same command and ``resume: true``. Each epoch re-seeds all generators from (seed, epoch), so a resumed run
-draws the same numbers as an uninterrupted one.
+draws the same numbers as an uninterrupted one. ``train(..., distributed=True)`` (`fact train --ddp` under
+torchrun) shares each global batch among processes and gives the weights one process gives
+(fact.learn.distributed); the first process writes every file.
 """
 
 from __future__ import annotations
@@ -22,11 +24,13 @@ import numpy as np
 import torch
 import yaml
 from pydantic import BaseModel, ConfigDict, ValidationError
+from torch import nn
 from torch.utils.data import DataLoader, RandomSampler, WeightedRandomSampler
 from tqdm.auto import tqdm
 
 from fact.errors import FactError
 from fact.geometry import CLASS_BOUNDS_M, pcr_class
+from fact.learn import distributed
 from fact.learn.losses import distillation_loss, get_loss
 from fact.learn.metrics import class_figures
 from fact.learn.model import ModelConfig, PointTransformerNet, build_model, denormals_flushed, model_config
@@ -161,23 +165,22 @@ def input_stats(ds: FeatureDataset, coords_in_input: bool, chunk: int = 256) -> 
 
 
 def train_loader(ds: FeatureDataset, config: TrainConfig, epoch: int) -> DataLoader:
-    """Shuffled (or class-balanced) loader whose order depends only on (seed, epoch)."""
+    """Shuffled (or class-balanced) loader whose order and draws depend only on (seed, epoch); in a distributed
+    run, this process's share of each global batch."""
     gen = torch.Generator().manual_seed(config.seed * 100_003 + epoch)
+    ds.draw_seed = config.seed * 100_003 + epoch
     if config.balance == "sampler":
         counts = class_counts(ds.labels, int(ds.labels.max()) + 1)
         weights = torch.tensor(1.0 / counts[ds.labels], dtype=torch.double)
         sampler = WeightedRandomSampler(weights, len(ds), replacement=True, generator=gen)
     else:
         sampler = RandomSampler(ds, generator=gen)
-    return DataLoader(
-        ds,
-        batch_size=config.batch_size,
-        sampler=sampler,
-        collate_fn=collate,
-        num_workers=config.num_workers,
-        worker_init_fn=seed_worker,
-        generator=gen,
-    )
+    rank, size = distributed.world()
+    batches = {"batch_size": config.batch_size, "sampler": sampler}
+    if size > 1:
+        batches = {"batch_sampler": distributed.GlobalBatchShares(sampler, config.batch_size, rank, size)}
+    return DataLoader(ds, collate_fn=collate, num_workers=config.num_workers, worker_init_fn=seed_worker,
+                      **batches)  # fmt: skip
 
 
 def eval_loader(ds: FeatureDataset, batch_size: int, num_workers: int = 0) -> DataLoader:
@@ -200,14 +203,16 @@ def predicted_classes(out: torch.Tensor, head: str) -> torch.Tensor:
 
 
 def train_one_epoch(
-    model: PointTransformerNet,
+    model: nn.Module,
     loader: DataLoader,
     loss_fn: Callable[[torch.Tensor, dict], torch.Tensor],
     optimizer: torch.optim.Optimizer,
     device: torch.device,
     progress: bool = True,
 ) -> dict[str, float]:
-    """One pass over the loader; mean loss and running accuracy (train mode, augmented)."""
+    """One pass over the loader; mean loss and running accuracy (train mode, augmented; over every process's
+    share in a distributed run). ``model``: the network, or the DistributedDataParallel that holds it."""
+    head = getattr(model, "module", model).config.head
     model.train()
     total, correct, loss_sum = 0, 0, 0.0
     bar = tqdm(loader, desc="train", leave=False, disable=not progress)
@@ -218,10 +223,12 @@ def train_one_epoch(
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        n = len(batch["label"])
-        total, loss_sum = total + n, loss_sum + float(loss.detach()) * n
-        correct += int((predicted_classes(out, model.config.head) == batch["label"]).sum())
+        n = len(batch["label"])  # a process's loss sums its share over the global batch's normaliser: weigh it so
+        share = float(distributed.global_normaliser(torch.tensor(float(n))))
+        total, loss_sum = total + n, loss_sum + float(loss.detach()) * share
+        correct += int((predicted_classes(out, head) == batch["label"]).sum())
         bar.set_postfix(loss=f"{loss_sum / total:.4f}")
+    total, loss_sum, correct = distributed.summed([total, loss_sum, correct])
     return {"loss": loss_sum / max(total, 1), "accuracy": correct / max(total, 1)}
 
 
@@ -288,21 +295,33 @@ def _same_network(path: Path, mcfg: ModelConfig, meta: ShardMeta) -> PointTransf
     return loaded.model
 
 
-def train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None = None) -> dict[str, Any]:
-    """Train (or resume) as configured; returns the best epoch, its validation metrics and the output paths."""
+def train(
+    config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None = None, *, distributed_run: bool = False
+) -> dict[str, Any]:
+    """Train (or resume) as configured; returns the best epoch, its validation metrics and the output paths.
+    ``distributed_run``: this process is one of a torchrun launch (fact.learn.distributed)."""
     with denormals_flushed():
-        return _train(config, on_epoch_end)
+        if not distributed_run:
+            return _train(config, on_epoch_end, resolve_device(config.device))
+        device = distributed.start(config.device)
+        try:
+            if not config.threads:  # the processes share the machine's cores
+                local = int(os.environ.get("LOCAL_WORLD_SIZE", distributed.world()[1]))
+                torch.set_num_threads(max(1, (os.cpu_count() or 1) // local))
+            return _train(config, on_epoch_end, device)
+        finally:
+            distributed.stop()
 
 
-def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None) -> dict[str, Any]:
+def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None, device: torch.device) -> dict[str, Any]:
     out = Path(config.out)
+    rank, size = distributed.world()
     last_path, best_path = out / "last.pt", out / "best.pt"
     if last_path.exists() and not config.resume:
         raise FactError("holds a checkpoint; pass resume to continue it or choose another output folder", out)
     if config.threads:
         torch.set_num_threads(config.threads)
     seed_everything(config.seed)
-    device = resolve_device(config.device)
     meta = read_meta(config.data[0])
     if config.head == "regression" and meta.task != "pcr":
         raise FactError("the regression head needs epsilon labels; only the pcr task has them")
@@ -319,6 +338,10 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
         model.load_state_dict(_same_network(config.init_from, mcfg, meta).state_dict())
     if config.normalize_inputs and config.init_from is None:  # a start from weights keeps their input stats
         model.set_input_stats(*(torch.from_numpy(a) for a in input_stats(train_ds, mcfg.coords_in_input)))
+    stepped: nn.Module = model  # what the optimiser steps through: the network, or its DistributedDataParallel
+    if size > 1:
+        stepped = torch.nn.parallel.DistributedDataParallel(distributed.with_global_batch_norms(model),
+                                                            forward_sync_buffers=False)  # fmt: skip
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=config.lr_step, gamma=config.lr_gamma)
     weights = class_weights(train_ds.labels, mcfg.n_classes).to(device) if config.balance == "weights" else None
@@ -345,20 +368,25 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
         scheduler.load_state_dict(state["scheduler"])
         set_rng_state(state["rng"])
         start, best, best_epoch = state["epoch"], state["best_score"], state["best_epoch"]
-    out.mkdir(parents=True, exist_ok=True)
-    _truncate_metrics(out / "metrics.jsonl", start)  # drop lines of epochs whose checkpoint never landed
     resolved = config.model_dump(mode="json")
-    (out / "config.yaml").write_text(yaml.safe_dump({**resolved, "network": mcfg.to_dict()}, sort_keys=False))
-    (out / "splits.json").write_text(json.dumps(splits, indent=1))
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        _truncate_metrics(out / "metrics.jsonl", start)  # drop lines of epochs whose checkpoint never landed
+        (out / "config.yaml").write_text(yaml.safe_dump({**resolved, "network": mcfg.to_dict()}, sort_keys=False))
+        (out / "splits.json").write_text(json.dumps(splits, indent=1))
 
     val_loader = eval_loader(val_ds, config.batch_size, config.num_workers)
     for epoch in tqdm(range(start, config.epochs), desc="epochs", initial=start, total=config.epochs,
                       disable=not config.progress):  # fmt: skip
-        seed_everything(config.seed * 100_003 + epoch)
+        seed_everything(config.seed * 100_003 + epoch + 1_000_003 * rank)  # dropout: each process its own masks
         t0 = time.perf_counter()
         lr = optimizer.param_groups[0]["lr"]
-        tr = train_one_epoch(model, train_loader(train_ds, config, epoch), loss_fn, optimizer, device, config.progress)
+        tr = train_one_epoch(stepped, train_loader(train_ds, config, epoch), loss_fn, optimizer, device,
+                             config.progress and rank == 0)  # fmt: skip
         scheduler.step()
+        if rank != 0:  # the first process validates and writes; the others wait for its checkpoint
+            distributed.barrier()
+            continue
         val = evaluate(model, val_loader, device, prior)
         improved = val["score"] > best
         record = {
@@ -388,8 +416,12 @@ def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None
             "model_config": mcfg.to_dict(),
         }
         _atomic_save(checkpoint, last_path)
+        distributed.barrier()
         if on_epoch_end is not None:
             on_epoch_end(epoch + 1, record)
+
+    if rank != 0:
+        return {"best_epoch": None, "best_score": None, "metrics": None, "out": str(out)}
 
     best_state = torch.load(best_path, map_location="cpu", weights_only=True)
     final = build_model(mcfg)

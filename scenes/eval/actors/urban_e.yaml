@@ -1,0 +1,21 @@
+# Held-out errors drive with moving actors and instantaneous sweeps (every ray from the scan's one pose): the
+# first-draw recipe of scenes/eval/errors/urban_e.yaml with the actors of scenes/eval/sweep/, to tell the actors' share of the
+# realistic sweeps' loss from the sweep distortion's (docs/MODEL_CARD.md, "Realistic sweeps").
+name: actors-errors-urban-e
+seed: 31
+sensor: hdl64
+world:
+  style: urban
+  seed: 31
+  length_m: 400
+drive:
+  speed_mps: 8
+  n_scans: 60
+  scan_every: 3
+registration:
+  method: perturbed
+  loop_radius_m: 8
+  loop_min_gap: 30
+actors:
+  vehicles_per_km: 15
+  pedestrians_per_km: 40
