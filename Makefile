@@ -44,7 +44,9 @@ browser-deps:
 test-browser: $(STAMP) browser-deps
 	$(PY) -m pytest -q -m "browser and not slow"
 
+# The slow target also installs the Ray extra (its cluster test starts a head on 127.0.0.1).
 test-slow: $(STAMP) browser-deps
+	$(PY) -c "import ray" 2>/dev/null || $(PY) -m pip install -q -e '.[ray]'
 	$(PY) -m pytest -q -m "slow or browser"
 
 lint: $(STAMP)

@@ -146,45 +146,52 @@ PREDICTIONS_FORMAT = 2  # of predictions.json: 2 has each edge's registration dr
 _JOB: dict = {}
 
 
-def _features_or_reason(k: int) -> PairFeatures | str | None:
-    """Edge k's features, or why it has insufficient overlap, or None where it cannot be scored otherwise."""
+def features_or_reason(scene: Scene, e: Edge, predictor: Predictor) -> PairFeatures | str | None:
+    """An edge's features (one thread), or why it has insufficient overlap, or None where it cannot be scored
+    otherwise."""
     torch.set_num_threads(1)
-    scene, edges, pred = _JOB["scene"], _JOB["edges"], _JOB["predictor"]
-    e = edges[k]
     try:
-        return pred.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor, workers=1)
+        return predictor.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor,
+                                  workers=1)  # fmt: skip
     except InsufficientOverlap as exc:
         return str(exc)
     except FactError:
         return None
 
 
-def _features_job(k: int) -> PairFeatures | None:
-    f = _features_or_reason(k)
-    return f if isinstance(f, PairFeatures) else None
-
-
-def _edge_job(k: int) -> tuple[PairFeatures | str | None, float | None]:
-    """An edge's features and its registration drift (None where the registration fails)."""
+def edge_inputs(scene: Scene, e: Edge, predictor: Predictor) -> tuple[PairFeatures | str | None, float | None]:
+    """What scoring an edge needs from its scans: features_or_reason, and the registration drift (None where the
+    registration fails). The local pool's job and a Ray task's (fact.cluster)."""
     from fact.mapping.evidence import registration_drift
     from fact.mapping.registration import crop_range
 
-    scene, e = _JOB["scene"], _JOB["edges"][k]
     try:
         drift = registration_drift(crop_range(scene.scans[e.source].points, scene.sensor),
                                    crop_range(scene.scans[e.target].points, scene.sensor), e.T, num_threads=1)  # fmt: skip
     except FactError:
         drift = None
-    return _features_or_reason(k), drift
+    return features_or_reason(scene, e, predictor), drift
+
+
+def _features_job(k: int) -> PairFeatures | None:
+    f = features_or_reason(_JOB["scene"], _JOB["edges"][k], _JOB["predictor"])
+    return f if isinstance(f, PairFeatures) else None
+
+
+def _edge_job(k: int) -> tuple[PairFeatures | str | None, float | None]:
+    return edge_inputs(_JOB["scene"], _JOB["edges"][k], _JOB["predictor"])
 
 
 Scored = EdgePrediction | Unscorable | None  # an edge's verdict: a prediction, insufficient overlap, or not scored
 
 
 def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
-                  progress: bool = True, batch: int = 8, callback=None) -> list[Scored]:  # fmt: skip
-    """Score edges (default all) of a scene, features and registration drift in parallel over the cores;
-    Unscorable where the pair has insufficient overlap, None where it cannot be scored otherwise."""
+                  progress: bool = True, batch: int = 8, callback=None, ray: str | None = None,
+                  scene_dir: str | Path | None = None, work: str | Path | None = None) -> list[Scored]:  # fmt: skip
+    """Score edges (default all) of a scene, features and registration drift in parallel over the cores, or as
+    tasks on the Ray cluster at address ``ray`` (fact.cluster: the scene read by the workers from ``scene_dir``,
+    their results kept in ``work``); Unscorable where the pair has insufficient overlap, None where it cannot be
+    scored otherwise."""
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
     out: list[Scored] = [None] * len(edges)
@@ -197,8 +204,16 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
                 out[k] = replace(summarise(p, edges[k].target, edges[k].source, edges[k].kind), drift_m=drift)
             pending.clear()
 
+    if ray is None:
+        inputs = parallel_edge_features(scene, predictor, edges, workers, _edge_job)
+    else:
+        from fact.cluster import ray_edge_inputs
+
+        if scene_dir is None:
+            raise FactError("a Ray run reads the scene from its folder: give scene_dir")
+        inputs = ray_edge_inputs(ray, scene_dir, predictor, edges, work)
     with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
-        for k, (f, drift) in enumerate(parallel_edge_features(scene, predictor, edges, workers, _edge_job)):
+        for k, (f, drift) in enumerate(inputs):
             if isinstance(f, PairFeatures):
                 pending.append((k, f, drift))
             elif f is not None:

@@ -83,12 +83,12 @@ def test_scoring_leaves_subnormal_flushing_off(weights, scene):
     assert subnormals_kept()
 
 
-def _die(k):
+def _die(scene, e, predictor):
     os._exit(3)  # a worker killed mid-edge, as by a segfault or the out-of-memory killer
 
 
 def test_a_dead_feature_worker_fails_the_prediction_instead_of_hanging(weights, scene, monkeypatch):
-    monkeypatch.setattr(predict_module, "_features_or_reason", _die)  # the forked workers inherit the patch
+    monkeypatch.setattr(predict_module, "features_or_reason", _die)  # the forked workers inherit the patch
     outcome = []
 
     def run():

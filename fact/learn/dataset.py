@@ -227,47 +227,90 @@ def check_resume(cfg: BuildConfig, out: str | Path) -> None:
         )
 
 
-def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True) -> dict:
-    """Build (or resume) a shard folder; returns the class histogram of everything written so far."""
-    from fact.features.local import FEATURE_NAMES
+def scene_state(cfg: BuildConfig, k: int, odometry=None) -> dict:
+    """What the items of the k-th scene are made from: its scans (deskewed by the estimated motion where the recipe
+    says so, as a mapping pipeline hands them on), ground truth, sensor and chained odometry. ``odometry(f, *args)``
+    runs the odometry (the local build runs it in a spawned process; default here)."""
     from fact.mapping.odometry import deskew_scans
     from fact.sensors import get_sensor
     from fact.sim.simulate import simulate_scans
 
-    check_resume(cfg, out)
-    meta = ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
+    rec = scene_recipe(cfg, k)
+    scene = simulate_scans(rec, progress=False)
+    sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
+    deskew = rec.registration.deskew and rec.effects().sweep_motion
+    odo, scans = None, list(scene.scans)
+    if cfg.task == "pcr" or deskew:
+        times = scene.timestamps if deskew else None
+        odo = (odometry or (lambda f, *a: f(*a)))(_odometry, scans, sensor, method, scene.gt_poses[0], times)
+    if deskew:
+        scans = deskew_scans(scans, odo, scene.timestamps)
+    return dict(cfg=cfg, scans=scans, gt=scene.gt_poses, sensor=sensor, scene_id=rec.name, odometry=odo,
+                method=method)  # fmt: skip
+
+
+def _shard_meta(cfg: BuildConfig) -> ShardMeta:
+    from fact.features.local import FEATURE_NAMES
+
+    return ShardMeta(cfg.task, FEATURE_NAMES, 2 * cfg.n_samples, config_hash(cfg.feature_settings()),
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
-    # Spawned, not forked: a child forked from a process that has run OpenMP (small_gicp, torch) can hang.
-    ctx = mp.get_context("spawn")
-    with ShardWriter(out, meta) as writer:
-        for k in tqdm(range(cfg.n_scenes), desc="scenes", unit="scene", disable=not progress):
-            rec = scene_recipe(cfg, k)
-            items = [it for it in scene_items(cfg, rec.name, cfg.scans_per_scene) if it[0] not in writer]
-            if not items:
-                continue
-            scene = simulate_scans(rec, progress=False)
-            sensor, method = get_sensor(rec.sensor), ODOMETRY_METHODS[k % len(ODOMETRY_METHODS)]
-            deskew = rec.registration.deskew and rec.effects().sweep_motion
-            odo, scans = None, list(scene.scans)
-            if cfg.task == "pcr" or deskew:
-                times = scene.timestamps if deskew else None
-                with _pool(1, ctx) as ex:
-                    odo = ex.submit(_odometry, scans, sensor, method, scene.gt_poses[0], times).result()
-            if deskew:  # raw sweeps deskewed by the estimated motion, as a mapping pipeline hands them on
-                scans = deskew_scans(scans, odo, scene.timestamps)
-            state = dict(cfg=cfg, scans=scans, gt=scene.gt_poses, sensor=sensor, scene_id=rec.name,
-                         odometry=odo, method=method)  # fmt: skip
-            with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state, os.getpid())) as ex:
-                bar = tqdm(total=len(items), desc=rec.name, unit="pair", leave=False, disable=not progress)
-                for it, sample in zip(items, ex.map(_item, items, chunksize=2)):
-                    if sample is None:
-                        writer.skip(it[0])
-                    else:
-                        writer.append(sample)
-                    bar.update()
-                bar.close()
+
+
+def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, ray: str | None = None) -> dict:
+    """Build (or resume) a shard folder; returns the class histogram of everything written so far. With ``ray``
+    (a cluster address) each scene is a Ray task (fact.cluster.ray_scene_samples); the shards are the same."""
+    check_resume(cfg, out)
+    with ShardWriter(out, _shard_meta(cfg)) as writer:
+        todo = []
+        for k in range(cfg.n_scenes):
+            name = scene_recipe(cfg, k).name
+            items = [it for it in scene_items(cfg, name, cfg.scans_per_scene) if it[0] not in writer]
+            if items:
+                todo.append((k, name, items))
+        if ray is None:
+            results = _local_scene_samples(cfg, todo, progress)
+        else:
+            from fact.cluster import ray_scene_samples
+
+            results = ray_scene_samples(ray, cfg, todo, Path(out))
+        # results first: its generator runs to its end (a Ray run then removes the last scene's file)
+        for samples, (_, _, items) in tqdm(zip(results, todo), total=len(todo), desc="scenes", unit="scene",
+                                           disable=not progress):  # fmt: skip
+            for it, sample in zip(items, list(samples)):  # list: the scene's pool closes before the shard is written
+                if sample is None:
+                    writer.skip(it[0])
+                else:
+                    writer.append(sample)
             writer.flush()
     return class_histogram(out)
+
+
+def _local_scene_samples(cfg: BuildConfig, todo: list, progress: bool) -> Iterator[Iterator[Sample | None]]:
+    """Each scene's samples (None: no sample), the items on the local process pool."""
+    # Spawned, not forked: a child forked from a process that has run OpenMP (small_gicp, torch) can hang.
+    ctx = mp.get_context("spawn")
+
+    def in_process(f, *args):
+        with _pool(1, ctx) as ex:
+            return ex.submit(f, *args).result()
+
+    def on_pool(state: dict, items: list) -> Iterator[Sample | None]:
+        with _pool(cfg.workers, ctx, initializer=_init_worker, initargs=(state, os.getpid())) as ex:
+            yield from ex.map(_item, items, chunksize=2)
+
+    for k, name, items in todo:
+        yield tqdm(on_pool(scene_state(cfg, k, in_process), items), total=len(items), desc=name, unit="pair",
+                   leave=False, disable=not progress)  # fmt: skip
+
+
+def scene_samples(cfg: BuildConfig, k: int, items: list) -> list[Sample | None]:
+    """The items of the k-th scene made in this process, one after the other (a Ray task's work)."""
+    _SCENE.clear()
+    _SCENE.update(scene_state(cfg, k))
+    try:
+        return [_item(it) for it in items]
+    finally:
+        _SCENE.clear()
 
 
 @contextmanager
