@@ -227,7 +227,9 @@ def adapt_model(
         net.model.load_state_dict(state)
         p = Predictor(_without_recalibration(net), threads=None)
         checked["fine-tune"] = _figures(_probabilities(p, samples, c), samples.labels[c])
-    best = choose_candidate({k: v for k, v in checked.items() if settings.method == "auto" or k in ("start", settings.method)})
+    best = choose_candidate(
+        {k: v for k, v in checked.items() if settings.method == "auto" or k in ("start", settings.method)}
+    )
     entries: dict = {"adaptation": {**provenance, "settings": asdict(settings), "date": date.today().isoformat(),
                                     "start_model": str(start), "start_model_id": loaded.model_id,
                                     "n_samples": len(samples), "n_adapting": int(a.sum()), "n_checking": int(c.sum()),

@@ -34,7 +34,9 @@ def connect(address: str):
     try:
         import ray
     except ImportError:
-        raise FactError("--ray needs Ray: pip install '.[ray]' (or pip install ray) on the driver and every node") from None
+        raise FactError(
+            "--ray needs Ray: pip install '.[ray]' (or pip install ray) on the driver and every node"
+        ) from None
     if not ray.is_initialized():
         try:
             ray.init(address=address, log_to_driver=False, configure_logging=False)

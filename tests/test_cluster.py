@@ -22,7 +22,6 @@ from fact.io.scene import save_scene
 from fact.predict import Predictor, predict_scene
 
 
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -313,7 +313,9 @@ def train(
             distributed.stop()
 
 
-def _train(config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None, device: torch.device) -> dict[str, Any]:
+def _train(
+    config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None, device: torch.device
+) -> dict[str, Any]:
     out = Path(config.out)
     rank, size = distributed.world()
     last_path, best_path = out / "last.pt", out / "best.pt"
