@@ -21,7 +21,7 @@ import numpy as np
 from fact.errors import FactError
 from fact.predict import Predictor, Stopped, stop_feature_workers
 from factviz.lock import SceneLock
-from factviz.overview import Overview, load_overview, share_voxels
+from factviz.overview import Overview, load_overview, map_level
 from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
@@ -70,9 +70,16 @@ class ViewerApp:
         from factviz.view import ClientView
 
         self.review = review
-        if overview is None:
-            overview = share_voxels(load_overview(review.root, review.scene.scans), review.poses)
-        self.overview = overview
+        # the scans' fine overview, and the whole map's level: the fine one shared, or coarser for a big map whose
+        # scans near the camera are then drawn fine beside it (factviz.overview)
+        self.fine = load_overview(review.root, review.scene.scans) if overview is None else overview
+        self.overview = map_level(self.fine, review.poses) if overview is None else overview
+        self.lod = self.overview.voxel_m > self.fine.voxel_m
+        if self.lod:
+            log(
+                f"map level {self.overview.voxel_m:.1f} m voxels ({sum(len(p) for p in self.overview.points)} points),"
+                f" fine scans near the camera at {self.fine.voxel_m:.1f} m"
+            )
         self.height_range = height_range(world_sample(self.overview, review.poses))
         pos = review.poses[:, :3, 3]
         self.edge_scale = float(np.clip(0.004 * np.ptp(pos[:, :2], axis=0).max(initial=0.0), 0.25, 1.5))

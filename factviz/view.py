@@ -13,6 +13,7 @@ import numpy as np
 
 from fact.geometry import N_CLASSES, class_label
 from fact.predict import EdgePrediction
+from factviz.app import log
 from factviz.draw import (
     INSUFFICIENT_COLOR,
     REJECTED_COLOR,
@@ -27,6 +28,7 @@ from factviz.draw import (
     scan_colors,
     world_heights,
 )
+from factviz.overview import DETAIL_RADIUS_M, OVERVIEW_VOXEL_M, detail_level
 from factviz.review import flagged
 
 MAP_COLOURS = ("height", "scan", "class of incoming edge")
@@ -37,6 +39,7 @@ INSPECT_SCALE = 0.12  # thinner edges while a pair is open
 POINT_SIZE_M = 0.18
 AXES_RADIUS_M = 0.05
 NO_CHOICE = "(choose an edge)"
+QUEUE_LISTED = 300  # queue entries in the edge list (a sequence has thousands; the worst come first)
 EDGE_MATERIAL = "standard"
 
 
@@ -71,7 +74,10 @@ class ClientView:
         self.incoming = {s.edge.source: k for k, s in enumerate(self.review.states)
                          if s.edge.kind == "odometry" and s.edge.source == s.edge.target + 1}  # fmt: skip
         self.palette = scan_colors(len(scene))
-        self._scan_keys: list[tuple | None] = [None] * len(scene)
+        self._scan_keys: dict[int, tuple] = {}  # per scan: what its map colours were made from
+        self.detail: dict[int, object] = {}  # the fine scans near the focus (a big map's level of detail)
+        self._detail_keys: dict[int, tuple] = {}
+        self._detail_focus: np.ndarray | None = None
         self._scan_poses = np.full((len(scene), 4, 4), np.nan)
         client.gui.configure_theme(control_width="large", show_share_button=False)
         client.gui.main_panel.dock_right()
@@ -83,6 +89,9 @@ class ClientView:
             self._build_legend()
             self._draw_map()
             self._frame_map()
+        if self.app.lod:  # a big map: fine scans around the camera's focus, following it
+            self.draw_detail(np.asarray(self.client.camera.look_at, np.float64))
+            client.camera.on_update(self._camera_moved)
         self._hotkeys()
 
     # ---- GUI ---------------------------------------------------------------------------------------
@@ -157,10 +166,10 @@ class ClientView:
     def map_poses(self) -> np.ndarray:
         return np.asarray(self.review.scene.poses if self.show_opened.value else self.review.poses)
 
-    def _scan_colours(self, k: int, T: np.ndarray) -> tuple[tuple, np.ndarray | None]:
-        """(key, colours) of scan k; colours only computed when the key changed."""
+    def _scan_colours(self, k: int, T: np.ndarray, pts: np.ndarray, keys: dict) -> np.ndarray | None:
+        """Colours of scan k's points ``pts`` at pose T; None where ``keys`` (per scan: what its colours were made
+        from) shows they are unchanged, and keys updated otherwise."""
         mode = self.colour_dd.value
-        pts = self.app.overview.points[k]
         if mode == "height":
             key = (mode, T.tobytes())
             make = lambda: colormap(world_heights(pts, T), *self.app.height_range, "height")  # noqa: E731
@@ -173,16 +182,19 @@ class ClientView:
             c = None if p is None else p.predicted_class
             key = (mode, c)
             make = lambda: np.tile(class_color(c), (len(pts), 1))  # noqa: E731
-        return key, (make() if key != self._scan_keys[k] else None)
+        if keys.get(k) == key:
+            return None
+        keys[k] = key
+        return make()
 
     def _draw_map(self) -> None:
         sc, poses = self.client.scene, self.map_poses()
         wx, pos = batched_wxyz_position(poses)
         self.scans = []
+        size = POINT_SIZE_M * max(1.0, self.app.overview.voxel_m / OVERVIEW_VOXEL_M) ** 0.5  # a coarse level fills in
         for k, pts in enumerate(self.app.overview.points):
-            key, colours = self._scan_colours(k, poses[k])
-            self._scan_keys[k] = key
-            self.scans.append(sc.add_point_cloud(f"/map/scan_{k:04d}", pts, colours, point_size=POINT_SIZE_M,
+            colours = self._scan_colours(k, poses[k], pts, self._scan_keys)
+            self.scans.append(sc.add_point_cloud(f"/map/scan_{k:04d}", pts, colours, point_size=size,
                                                  precision="float32", point_shading="flat", wxyz=wx[k], position=pos[k]))  # fmt: skip
         self._scan_poses = poses.copy()
         self.axes = sc.add_batched_axes("/map/poses", wx, pos, axes_length=0.8, axes_radius=AXES_RADIUS_M)
@@ -203,6 +215,31 @@ class ClientView:
                                                       batched_colors=SELECTED_COLOR, opacity=0.55, lod="off",
                                                       cast_shadow=False, receive_shadow=False, visible=False)  # fmt: skip
         self._update_queue()
+
+    def _camera_moved(self, _camera) -> None:
+        """A big map: the fine scans follow the camera's focus once it has moved a quarter of their radius."""
+        focus = np.asarray(self.client.camera.look_at, np.float64)
+        if self._detail_focus is None or np.linalg.norm(focus[:2] - self._detail_focus[:2]) > DETAIL_RADIUS_M / 4:
+            self.draw_detail(focus)
+
+    def draw_detail(self, focus: np.ndarray) -> None:
+        """The fine scans around ``focus`` (world xyz), in place of those drawn before (factviz.overview.detail_level)."""
+        t = time.perf_counter()
+        with self.lock, self.client.atomic():
+            self._detail_focus = np.asarray(focus, np.float64)
+            poses, sc = self.map_poses(), self.client.scene
+            for node in self.detail.values():
+                node.remove()
+            self.detail, self._detail_keys = {}, {}
+            inspecting = self.selected is not None and not self.map_with_pair.value
+            for k, pts in zip(*detail_level(self.app.fine, poses, focus)):
+                wx, pos = batched_wxyz_position(poses[k])
+                self.detail[k] = sc.add_point_cloud(
+                    f"/detail/scan_{k:04d}", pts, self._scan_colours(k, poses[k], pts, self._detail_keys),
+                    point_size=POINT_SIZE_M, precision="float32", point_shading="flat", wxyz=wx[0], position=pos[0],
+                    visible=not inspecting)  # fmt: skip
+        log(f"detail {sum(len(n.points) for n in self.detail.values())} points")
+        self.app.record("detail_sent", time.perf_counter() - t)
 
     def _frame_map(self) -> None:
         """Camera across the long side of the map, looking down obliquely, the whole map in view."""
@@ -265,9 +302,15 @@ class ClientView:
             for k, node in enumerate(self.scans):
                 if not np.array_equal(poses[k], self._scan_poses[k]):
                     node.wxyz, node.position = batched_wxyz_position(poses[k])[0][0], poses[k][:3, 3]
-                key, colours = self._scan_colours(k, poses[k])
+                colours = self._scan_colours(k, poses[k], self.app.overview.points[k], self._scan_keys)
                 if colours is not None:
-                    node.colors, self._scan_keys[k] = colours, key
+                    node.colors = colours
+                node.visible = not inspecting
+            for k, node in self.detail.items():
+                node.wxyz, node.position = batched_wxyz_position(poses[k])[0][0], poses[k][:3, 3]
+                colours = self._scan_colours(k, poses[k], node.points, self._detail_keys)
+                if colours is not None:
+                    node.colors = colours
                 node.visible = not inspecting
             self._scan_poses = poses.copy()
             wx, pos = batched_wxyz_position(poses)
@@ -294,8 +337,9 @@ class ClientView:
 
     def _update_queue(self) -> None:
         r, q = self.review, self.queue
-        labels = [queue_label(n, k, r) for n, k in enumerate(q)]
-        self._label_edge = dict(zip(labels, q))
+        listed = [(n, k) for n, k in enumerate(q) if n < QUEUE_LISTED or k == self.selected]
+        labels = [queue_label(n, k, r) for n, k in listed]
+        self._label_edge = dict(zip(labels, (k for _, k in listed)))
         current = next((lab for lab, k in self._label_edge.items() if k == self.selected), NO_CHOICE)
         self.queue_dd.options = (NO_CHOICE, *labels)
         self.queue_dd.value = current
@@ -306,7 +350,13 @@ class ClientView:
                 f"{r.states[k].status} |" for n, k in enumerate(q[:6])]  # fmt: skip
         self.queue_md.content = (
             f"{len(q)} edges through the filters, {n_flagged} flagged by FACT (I3–I4) and {n_other} by the graph's "
-            "evidence only, worst first (FACT and evidence together)\n\n"
+            "evidence only, worst first (FACT and evidence together)"
+            + (
+                f"; the first {QUEUE_LISTED} in the list, Next and Previous walk them all"
+                if len(q) > QUEUE_LISTED
+                else ""
+            )
+            + "\n\n"
             "| # | edge | kind | class · P(≥I3) · H | evidence | status |\n|---|---|---|---|---|---|\n"
             + "\n".join(rows)
         )
@@ -342,7 +392,7 @@ class ClientView:
             self.pair.open(k)
             poses = self.map_poses()
             inspecting = k is not None and not self.map_with_pair.value
-            for node in self.scans:
+            for node in (*self.scans, *self.detail.values()):
                 node.visible = not inspecting
             self._update_edges(poses)
             self._update_queue()

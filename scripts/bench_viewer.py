@@ -8,7 +8,12 @@
 Each is measured by the server (its `factviz: time NAME S s` log lines) and by the browser (wall clock
 here, software WebGL). Writes a table to stdout and everything to --json.
 
-    .venv/bin/python scripts/bench_viewer.py [SCENE] [--json FILE] [--skip-predict] [--port P]
+--scale opens the whole-sequence scene (scenes/scale/sequence.yaml, 4,500 scans, simulated into the cache the
+first time: about an hour) against the sequence targets (map drawn in 15 s, a pair in 1 s, the server under
+8 GB, the browser under 2 M points). It measures the viewer, not the model: where the scene has no predictions
+it is given the ground truth's classes as predictions (scoring 4,500 scans takes over an hour on 2 cores).
+
+    .venv/bin/python scripts/bench_viewer.py [SCENE] [--scale] [--json FILE] [--skip-predict] [--port P]
 """
 
 from __future__ import annotations
@@ -16,12 +21,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
@@ -30,6 +38,36 @@ from viewer_harness import Server, edge_of, fill_numbers, launch_chromium, next_
 from factviz.demo import DEMO_RECIPE  # noqa: E402
 
 TARGETS = {"startup_s": 10.0, "select_s": 1.0, "snap_s": 2.0, "predict_150_edges_s": 150.0}
+SCALE_RECIPE = REPO / "scenes" / "scale" / "sequence.yaml"
+SCALE_TARGETS = {**TARGETS, "startup_s": 15.0, "server_memory_gb": 8.0, "browser_points": 2_000_000}
+
+
+def ground_truth_predictions(scene: Path) -> None:
+    """predictions.json whose classes are the ground truth's (0.9 on the true class): the viewer measured alone."""
+    from fact.geometry import N_CLASSES, pcr_class
+    from fact.io.scene import load_scene
+    from fact.predict import predictions_json, summarise, write_predictions
+
+    s = load_scene(scene)
+    preds = []
+    for e in s.edges:
+        p = np.full(N_CLASSES, 0.1 / (N_CLASSES - 1))
+        p[int(pcr_class(s.true_epsilon(e)))] = 0.9
+        preds.append(summarise(p, e.target, e.source, e.kind))
+    write_predictions(scene / "predictions.json", predictions_json("ground truth (viewer benchmark)", preds, s))
+
+
+def server_memory_gb(server: Server) -> float:
+    """The factviz process's peak resident memory (VmHWM)."""
+    status = Path(f"/proc/{server.proc.pid}/status").read_text()
+    return int(re.search(r"VmHWM:\s+(\d+) kB", status).group(1)) / 2**20
+
+
+def points_sent(server: Server) -> dict[str, int]:
+    """Points of the map level and of the fine scans near the focus, from the server's log."""
+    m = re.findall(r"map level [0-9.]+ m voxels \((\d+) points\)", server.text())
+    d = re.findall(r"factviz: detail (\d+) points", server.text())
+    return {"map_level": int(m[-1]) if m else None, "detail_max": max(map(int, d)) if d else None}
 
 
 def median(values: list[float]) -> float | None:
@@ -122,23 +160,30 @@ def bench_predict(browser: Any, scene: Path, tmp: Path, port: int | None) -> dic
             "progress_seen": seen, "edges_per_s": rate, "projected_150_edges_s": 150 / rate}  # fmt: skip
 
 
-def table(result: dict[str, Any]) -> str:
+def table(result: dict[str, Any], targets: dict[str, float] = TARGETS) -> str:
     """The headline numbers against the targets, one row each."""
     st, se, sn, pr = (result.get(k) or {} for k in ("startup", "select", "snap", "predict"))
     rows = [
-        ("startup: launch → map drawn (browser)", st.get("launch_to_map_drawn_s"), TARGETS["startup_s"]),
-        ("startup: startup_to_map_sent (server)", st.get("server_startup_to_map_sent_s"), TARGETS["startup_s"]),
-        ("select → pair drawn, median (browser)", se.get("browser_median_s"), TARGETS["select_s"]),
-        ("select_to_pair_sent, median (server)", se.get("server_median_s"), TARGETS["select_s"]),
-        ("snap nudge → score, median (browser)", sn.get("browser_median_s"), TARGETS["snap_s"]),
-        ("snap_release_to_score_shown, median (server)", sn.get("server_median_s"), TARGETS["snap_s"]),
-        ("predict: projected for 150 edges", pr.get("projected_150_edges_s"), TARGETS["predict_150_edges_s"]),
+        ("startup: launch → map drawn (browser)", st.get("launch_to_map_drawn_s"), targets["startup_s"]),
+        ("startup: startup_to_map_sent (server)", st.get("server_startup_to_map_sent_s"), targets["startup_s"]),
+        ("select → pair drawn, median (browser)", se.get("browser_median_s"), targets["select_s"]),
+        ("select_to_pair_sent, median (server)", se.get("server_median_s"), targets["select_s"]),
+        ("snap nudge → score, median (browser)", sn.get("browser_median_s"), targets["snap_s"]),
+        ("snap_release_to_score_shown, median (server)", sn.get("server_median_s"), targets["snap_s"]),
+        ("predict: projected for 150 edges", pr.get("projected_150_edges_s"), targets["predict_150_edges_s"]),
     ]
     lines = [f"{'measure':<46} {'seconds':>8} {'target':>7}  ok", "-" * 67]
     for name, value, target in rows:
         if value is None:
             continue
         lines.append(f"{name:<46} {value:8.2f} {target:7.1f}  {'yes' if value <= target else 'NO'}")
+    if "server_memory_gb" in result:
+        gb, pts = result["server_memory_gb"], result["browser_points"]
+        lines.append(f"{'server peak memory (GB)':<46} {gb:8.2f} {targets['server_memory_gb']:7.1f}  "
+                     f"{'yes' if gb <= targets['server_memory_gb'] else 'NO'}")  # fmt: skip
+        total = sum(v or 0 for v in pts.values())
+        lines.append(f"{'points in the browser (map + fine near focus)':<46} {total:8d} {targets['browser_points']:7d}  "
+                     f"{'yes' if total <= targets['browser_points'] else 'NO'}")  # fmt: skip
     if pr:
         lines.append(f"(predict: {pr['edges']} edges in {pr['server_predict_scene_s']:.1f} s, "
                      f"{pr['edges_per_s']:.2f} edges/s)")  # fmt: skip
@@ -155,16 +200,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--port", type=int, help="port for factviz (default: a free one)")
     ap.add_argument("--selects", type=int, default=5, help="edges to select (median)")
     ap.add_argument("--snaps", type=int, default=3, help="snap nudges (median)")
+    ap.add_argument("--scale", action="store_true", help="the whole-sequence scene and its targets (see above)")
     args = ap.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
     if args.scene is None:
         from fact.sim.cache import cached_scene
 
-        args.scene = cached_scene(DEMO_RECIPE)
+        args.scene = cached_scene(SCALE_RECIPE if args.scale else DEMO_RECIPE)
     scene = args.scene.resolve()
+    targets = SCALE_TARGETS if args.scale else TARGETS
+    if args.scale:
+        args.skip_predict = True  # over an hour
+        if not (scene / "predictions.json").exists():
+            ground_truth_predictions(scene)
     result: dict[str, Any] = {"scene": str(scene), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
-                              "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": TARGETS}  # fmt: skip
+                              "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": targets}  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp, sync_playwright() as pw:
         browser = launch_chromium(pw)
         predicted = (scene / "predictions.json").exists()
@@ -174,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
             result["startup"] = bench_startup(server, page, predicted)
             result["select"] = bench_select(server, page, args.selects)
             result["snap"] = bench_snap(server, page, args.snaps)
+            if args.scale:
+                result["server_memory_gb"] = server_memory_gb(server)
+                result["browser_points"] = points_sent(server)
             page.close()
             result["server_times"] = server.times()
         except BaseException:
@@ -184,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         if not args.skip_predict:
             result["predict"] = bench_predict(browser, scene, Path(tmp), args.port)
         browser.close()
-    print(table(result))
+    print(table(result, targets))
     if args.json:
         args.json.write_text(json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.json}")

@@ -2,18 +2,16 @@
 local pool does, with a worker killed mid-run, and a rerun computes only what is missing."""
 
 import os
-import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from ray_head import local_head
 from simdrive import urban_drive
 from test_predict import weights  # noqa: F401 (fixture)
 
@@ -22,29 +20,12 @@ from fact.io.scene import save_scene
 from fact.predict import Predictor, predict_scene
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def head(tmp_path_factory):
-    """A Ray head of 2 CPUs on 127.0.0.1 (its own temporary folder and token), stopped at the end."""
-    ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install '.[ray]' (make test-slow does)")
-    port, cli = _free_port(), str(Path(sys.executable).with_name("ray"))
-    tmp = tmp_path_factory.mktemp("ray")
-    mp = pytest.MonkeyPatch()
-    mp.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))  # Ray's clusters authenticate by token; the driver too
-    mp.setenv("RAY_USAGE_STATS_ENABLED", "0")
-    env = dict(os.environ)
-    subprocess.run([cli, "start", "--head", "--node-ip-address", "127.0.0.1", "--port", str(port), "--num-cpus", "2",
-                    "--include-dashboard", "false", "--object-store-memory", str(200 * 2**20), "--temp-dir", str(tmp),
-                    "--disable-usage-stats"], check=True, capture_output=True, env=env, timeout=120)  # fmt: skip
-    yield f"127.0.0.1:{port}"
-    ray.shutdown()
-    subprocess.run([cli, "stop", "--force"], capture_output=True, env=env, timeout=120)
-    mp.undo()
+    """A Ray head of 2 CPUs on 127.0.0.1."""
+    pytest.importorskip("ray", reason="Ray is an optional extra: pip install '.[ray]' (make test-slow does)")
+    with local_head(tmp_path_factory.mktemp("ray")) as address:
+        yield address
 
 
 @pytest.fixture(scope="module")
@@ -149,9 +130,10 @@ def test_a_ray_dataset_build_writes_the_local_builds_shards_with_a_worker_killed
     for a, b in zip(local, remote):
         za, zb = load_shard(a), load_shard(b)
         assert za.keys() == zb.keys()
-        for name in za:  # epsilon to its last bits: numpy's BLAS sums in another order under Ray's one thread
-            same = np.testing.assert_allclose if name == "eps" else np.testing.assert_array_equal
-            same(za[name], zb[name], err_msg=name, **({"rtol": 1e-9} if name == "eps" else {}))
+        for name in za:  # to the float rounding of numpy's BLAS, which sums in another order on Ray's one thread
+            tol = {"eps": {"rtol": 1e-9}, "features": {"atol": 1e-6}}.get(name)
+            same = np.testing.assert_array_equal if tol is None else np.testing.assert_allclose
+            same(za[name], zb[name], err_msg=name, **(tol or {}))
     assert (tmp_path / "local" / "done.txt").read_text() == (tmp_path / "ray" / "done.txt").read_text()
     assert not list((tmp_path / "ray" / ".ray-scenes").iterdir())  # each scene's file gone once in the shards
     # a rerun builds only what is missing: the last scene, its shard and keys removed, comes back the same
@@ -162,4 +144,4 @@ def test_a_ray_dataset_build_writes_the_local_builds_shards_with_a_worker_killed
     done.write_text("".join(k + "\n" for k in done.read_text().split() if k not in keys))
     build_dataset(cfg, tmp_path / "ray", progress=False, ray=head)
     assert [p.name for p in shard_files(tmp_path / "ray")] == [p.name for p in local]
-    np.testing.assert_array_equal(load_shard(last)["features"], load_shard(local[-1])["features"])
+    np.testing.assert_allclose(load_shard(last)["features"], load_shard(local[-1])["features"], atol=1e-6)

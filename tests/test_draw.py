@@ -156,3 +156,40 @@ def test_overview_is_cached_and_shares_voxels_between_scans(tmp_path):
 
     kept = np.concatenate(shared.points)
     assert cells(shared.points) == cells(ov.points) and len(cells([kept])) == len(kept)
+
+
+def _ground(n_scans: int, spacing_m: float, step_m: float = 0.1, half_m: float = 30.0):
+    """n_scans overviews of one flat ground patch (a grid at step_m, +-half_m), their sensors spacing_m apart on x."""
+    from factviz.overview import Overview
+
+    g = np.arange(-half_m, half_m, step_m, dtype=np.float32)
+    xy = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    pts = np.c_[xy, np.zeros(len(xy), np.float32)]
+    poses = np.stack([np.eye(4)] * n_scans)
+    poses[:, 0, 3] = spacing_m * np.arange(n_scans)
+    return Overview([pts.copy() for _ in range(n_scans)], 0.1), poses
+
+
+def test_a_map_too_big_to_draw_whole_gets_the_voxel_whose_count_fits():
+    from factviz.overview import map_level, n_points
+
+    fine, poses = _ground(12, 5.0)  # ground 115 x 60 m: 690,000 occupied 0.1 m cells
+    assert map_level(fine, poses, budget=800_000).voxel_m == 0.1  # fits shared: the fine level
+    level = map_level(fine, poses, budget=20_000)
+    # a plane of 115 x 60 m in 20,000 cells: cells of at least 0.59 m; a margin of two rounds of 20 % at most
+    assert 0.59 <= level.voxel_m <= 0.59 * 1.05 * 1.2**2 + 0.1
+    assert 0.3 * 20_000 < n_points(level) <= 20_000
+    cells = np.floor(np.concatenate([p + T[:3, 3] for p, T in zip(level.points, poses)]) / level.voxel_m)
+    assert len(np.unique(cells, axis=0)) == n_points(level)  # one point per world voxel
+
+
+def test_the_fine_scans_are_those_nearest_the_focus_within_the_budget():
+    from factviz.overview import detail_level
+
+    fine, poses = _ground(10, 10.0, step_m=0.5, half_m=10.0)  # 1,600 points per scan, sensors 10 m apart
+    ks, pts = detail_level(fine, poses, np.array([31.0, 0.0, 0.0]), budget=10**6, radius_m=25.0)
+    assert ks == [3, 4, 2, 5, 1]  # within 25 m of x = 31, nearest first
+    assert len(pts[0]) == 1600 and all(len(p) == 800 for p in pts[1:3])  # a neighbour's half is the nearer's
+    ks, pts = detail_level(fine, poses, np.array([31.0, 0.0, 0.0]), budget=2500, radius_m=25.0)
+    assert ks == [3, 4] and sum(len(p) for p in pts) == 2400
+    assert detail_level(fine, poses, np.array([500.0, 0.0, 0.0])) == ([], [])

@@ -62,18 +62,23 @@ def global_normaliser(local: torch.Tensor) -> torch.Tensor:
     loss of the global batch. The local value itself in one process."""
     if world()[1] == 1:
         return local
-    total = local.detach().clone()
+    total = local.detach().to(_collective_device(), copy=True)
     dist.all_reduce(total)
-    return total / world()[1]
+    return (total / world()[1]).to(local.device)
 
 
 def summed(values: Sequence[float]) -> list[float]:
     """Per-process tallies (counts, loss sums) summed over every process."""
     if world()[1] == 1:
         return list(values)
-    t = torch.tensor(values, dtype=torch.float64)
+    t = torch.tensor(values, dtype=torch.float64, device=_collective_device())
     dist.all_reduce(t)
     return t.tolist()
+
+
+def _collective_device() -> torch.device:
+    """Where the process group's tensors must be: this process's GPU under nccl, the CPU under gloo."""
+    return torch.device("cuda", torch.cuda.current_device()) if dist.get_backend() == "nccl" else torch.device("cpu")
 
 
 class GlobalBatchNorm1d(nn.BatchNorm1d):
