@@ -1,5 +1,7 @@
 """Scene prediction and dataset builds as Ray tasks (`fact predict SCENE --ray ADDRESS`,
 `fact dataset build ... --ray ADDRESS`; Ray is an optional extra: pip install '.[ray]'). docs/SCALING.md.
+``ray_inputs`` and ``ray_scenes`` are what fact.predict.predict_scene and fact.learn.dataset.build_dataset take
+in place of their local pools.
 
 Prediction: the edges go out in runs of consecutive edges (they share scans, whose own-sensor visibility a worker
 then computes once). A worker reads the scans from the scene folder, a path every worker sees, and computes what
@@ -43,6 +45,16 @@ def connect(address: str):
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise FactError(f"cannot reach the Ray cluster at {address}: {exc}") from None
     return ray
+
+
+def ray_inputs(address: str, scene_dir: str | Path, work: str | Path | None = None):
+    """predict_scene's ``inputs``: the edges' inputs computed by Ray tasks reading the scene from ``scene_dir``."""
+    return lambda scene, predictor, edges: ray_edge_inputs(address, scene_dir, predictor, edges, work)
+
+
+def ray_scenes(address: str):
+    """build_dataset's ``scenes``: each scene's samples made by a Ray task."""
+    return lambda cfg, todo, out: ray_scene_samples(address, cfg, todo, out)
 
 
 def edge_file(work: Path, target: int, source: int, T: np.ndarray, settings: dict) -> Path:

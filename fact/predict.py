@@ -186,12 +186,10 @@ Scored = EdgePrediction | Unscorable | None  # an edge's verdict: a prediction, 
 
 
 def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
-                  progress: bool = True, batch: int = 8, callback=None, ray: str | None = None,
-                  scene_dir: str | Path | None = None, work: str | Path | None = None) -> list[Scored]:  # fmt: skip
-    """Score edges (default all) of a scene, features and registration drift in parallel over the cores, or as
-    tasks on the Ray cluster at address ``ray`` (fact.cluster: the scene read by the workers from ``scene_dir``,
-    their results kept in ``work``); Unscorable where the pair has insufficient overlap, None where it cannot be
-    scored otherwise."""
+                  progress: bool = True, batch: int = 8, callback=None, inputs=None) -> list[Scored]:  # fmt: skip
+    """Score edges (default all) of a scene, features and registration drift in parallel over the cores, or by
+    ``inputs(scene, predictor, edges)``, an iterator of each edge's edge_inputs in order (fact.cluster.ray_inputs:
+    Ray tasks); Unscorable where the pair has insufficient overlap, None where it cannot be scored otherwise."""
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
     out: list[Scored] = [None] * len(edges)
@@ -204,16 +202,12 @@ def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | Non
                 out[k] = replace(summarise(p, edges[k].target, edges[k].source, edges[k].kind), drift_m=drift)
             pending.clear()
 
-    if ray is None:
-        inputs = parallel_edge_features(scene, predictor, edges, workers, _edge_job)
+    if inputs is None:
+        found = parallel_edge_features(scene, predictor, edges, workers, _edge_job)
     else:
-        from fact.cluster import ray_edge_inputs
-
-        if scene_dir is None:
-            raise FactError("a Ray run reads the scene from its folder: give scene_dir")
-        inputs = ray_edge_inputs(ray, scene_dir, predictor, edges, work)
+        found = inputs(scene, predictor, edges)
     with tqdm(total=len(edges), desc="predict", unit="edge", disable=not progress) as bar:
-        for k, (f, drift) in enumerate(inputs):
+        for k, (f, drift) in enumerate(found):
             if isinstance(f, PairFeatures):
                 pending.append((k, f, drift))
             elif f is not None:

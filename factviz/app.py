@@ -21,7 +21,7 @@ import numpy as np
 from fact.errors import FactError
 from fact.predict import Predictor, Stopped, stop_feature_workers
 from factviz.lock import SceneLock
-from factviz.overview import Overview, load_overview, map_level
+from factviz.overview import BROWSER_POINTS, MAP_SHARE, Overview, load_map_level, load_overview, n_points
 from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
@@ -64,6 +64,7 @@ class ViewerApp:
         host: str = "127.0.0.1",
         port: int = 8080,
         overview: Overview | None = None,
+        points: int = BROWSER_POINTS,
     ):
         import viser
 
@@ -72,9 +73,13 @@ class ViewerApp:
         self.review = review
         # the scans' fine overview, and the whole map's level: the fine one shared, or coarser for a big map whose
         # scans near the camera are then drawn fine beside it (factviz.overview)
+        if points < 10_000:
+            raise FactError(f"the browser needs at least 10,000 points for a map, not {points}")
         self.fine = load_overview(review.root, review.scene.scans) if overview is None else overview
-        self.overview = map_level(self.fine, review.poses) if overview is None else overview
+        budget = int(points * MAP_SHARE)
+        self.overview = load_map_level(review.root, self.fine, review.poses, budget) if overview is None else overview
         self.lod = self.overview.voxel_m > self.fine.voxel_m
+        self.detail_points = points - n_points(self.overview)  # the fine scans' near the focus
         if self.lod:
             log(
                 f"map level {self.overview.voxel_m:.1f} m voxels ({sum(len(p) for p in self.overview.points)} points),"
@@ -150,6 +155,11 @@ class ViewerApp:
         targets = [client] if client is not None else [v.client for v in self.all_views()]
         for c in targets:
             c.add_notification(title, body, auto_close_seconds=8.0, color=color)
+
+    @staticmethod
+    def note(msg: str) -> None:
+        """A line on the server's log (factviz: ...)."""
+        log(msg)
 
     def record(self, what: str, seconds: float) -> None:
         """Keep and log a measured time (startup, select, snap)."""
@@ -304,7 +314,7 @@ def free_port(host: str, port: int) -> int:
 
 
 def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port: int = 8080,
-          block: bool = True) -> ViewerApp:  # fmt: skip
+          block: bool = True, points: int = BROWSER_POINTS) -> ViewerApp:  # fmt: skip
     """Open a scene folder in the viewer and serve it (until Ctrl-C or SIGTERM when ``block``): one server per
     scene (factviz.lock), on exactly the port asked for (0: a free one, printed)."""
     t = time.perf_counter()
@@ -317,7 +327,7 @@ def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port
     try:
         port = free_port(host, port)
         review = Review.open(root, predictor)
-        app = ViewerApp(review, host=host, port=port)
+        app = ViewerApp(review, host=host, port=port, points=points)
     except BaseException:
         lock.release()
         raise

@@ -36,11 +36,14 @@ def open_cmd(
     model: str = MODEL,
     host: str = HOST,
     port: int = PORT,
+    points: int = typer.Option(
+        2_000_000, help="points the browser is sent for the map at most (a big map is drawn coarser; docs/SCALING.md)"
+    ),
 ) -> None:
     """Open a scene folder in the browser viewer (scores its edges first when it has no predictions)."""
     from factviz.app import serve
 
-    serve(scene_dir, model=model, host=host, port=port)
+    serve(scene_dir, model=model, host=host, port=port, points=points)
 
 
 @app.command()

@@ -5,12 +5,13 @@ only (at the poses of the moment): a quarter of the points to draw, still one no
 
 Levels of detail for maps too big to draw whole (a sequence of thousands of scans): ``map_level`` draws the
 whole map at the voxel whose shared point count fits MAP_POINTS (surfaces: the count falls with the voxel's
-square), and ``detail_scans`` picks the scans near the camera's focus, drawn at the fine voxel beside it
-within DETAIL_POINTS; the browser holds under MAP_POINTS + DETAIL_POINTS.
+square), and ``detail_level`` picks the scans near the camera's focus, drawn at the fine voxel beside it in
+the rest of the browser's budget (BROWSER_POINTS, `factviz --points`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -21,11 +22,13 @@ import numpy as np
 
 from fact.io.scene import Scan
 from factviz.draw import voxel_downsample
+from factviz.review import CACHE_DIR
 
-CACHE_DIR = ".factviz_cache"
 OVERVIEW_VOXEL_M = 0.4
-MAP_POINTS = 1_500_000  # the whole map's points in the browser
-DETAIL_POINTS = 400_000  # the fine points near the focus beside them
+BROWSER_POINTS = 2_000_000  # the map's points in the browser at most (factviz --points)
+MAP_SHARE = 0.75  # of them the whole map's level; the rest for the fine scans near the focus
+MAP_POINTS = int(BROWSER_POINTS * MAP_SHARE)
+DETAIL_POINTS = BROWSER_POINTS - MAP_POINTS
 DETAIL_RADIUS_M = 45.0  # scans this near the focus are drawn fine (nearest first, within DETAIL_POINTS)
 PROBE_VOXEL_M = 2.0  # a big map's shared count is measured at this voxel to choose its level
 
@@ -80,34 +83,36 @@ def load_overview(root: str | Path | None, scans: Sequence[Scan], voxel_m: float
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache: rebuild it
     ov = build_overview(scans, voxel_m)
-    offsets = np.r_[0, np.cumsum([len(p) for p in ov.points])]
+    try:
+        _save(path, ov.points, fingerprint=fp)
+    except OSError:
+        pass  # a read-only scene folder: no cache
+    return ov
+
+
+def _save(path: Path, points: list[np.ndarray], **extra) -> None:
+    """Per-scan points (and extra arrays) written atomically."""
     path.parent.mkdir(exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, points=np.concatenate(ov.points) if ov.points else np.zeros((0, 3), np.float32),
-             offsets=offsets, fingerprint=fp)  # fmt: skip
+    np.savez(tmp, points=np.concatenate(points) if points else np.zeros((0, 3), np.float32),
+             offsets=np.r_[0, np.cumsum([len(p) for p in points])], **extra)  # fmt: skip
     os.replace(tmp, path)
-    return ov
 
 
 def share_voxels(overview: Overview, poses: np.ndarray, voxel_m: float | None = None) -> Overview:
     """Each scan's points minus those in a world voxel an earlier scan already has (at these poses)."""
     voxel_m = overview.voxel_m if voxel_m is None else voxel_m
-    if voxel_m <= 0 or len(overview) == 0:
+    if voxel_m <= 0 or len(overview) == 0 or n_points(overview) == 0:
         return overview
-    world = np.concatenate([p.astype(np.float64) @ T[:3, :3].T + T[:3, 3] for p, T in zip(overview.points, poses)])
-    cells = np.floor(world / voxel_m).astype(np.int64)
-    cells -= cells.min(0)
-    dims = cells.max(0) + 1
-    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
+    cells = [np.floor((p.astype(np.float64) @ T[:3, :3].T + T[:3, 3]) / voxel_m).astype(np.int64)
+             for p, T in zip(overview.points, poses)]  # fmt: skip
+    lo = np.min([c.min(0) for c in cells if len(c)], axis=0)
+    dims = np.max([c.max(0) for c in cells if len(c)], axis=0) - lo + 1
+    keys = np.concatenate([((c[:, 0] - lo[0]) * dims[1] + c[:, 1] - lo[1]) * dims[2] + c[:, 2] - lo[2] for c in cells])
     keep = np.zeros(len(keys), bool)
     keep[np.unique(keys, return_index=True)[1]] = True  # the first point, i.e. the earliest scan, of each voxel
     bounds = np.cumsum([0] + [len(p) for p in overview.points])
     return Overview([p[keep[a:b]] for p, a, b in zip(overview.points, bounds[:-1], bounds[1:])], voxel_m)
-
-
-def coarser(overview: Overview, voxel_m: float) -> Overview:
-    """Each scan of an overview downsampled further, to a bigger voxel (in its own frame)."""
-    return Overview([p[voxel_downsample(p, voxel_m)] for p in overview.points], voxel_m)
 
 
 def n_points(overview: Overview) -> int:
@@ -116,21 +121,51 @@ def n_points(overview: Overview) -> int:
 
 def map_level(fine: Overview, poses: np.ndarray, budget: int = MAP_POINTS) -> Overview:
     """The whole map's level: the fine overview shared when it fits ``budget`` points, else shared at the voxel
-    that fits, chosen from the count at PROBE_VOXEL_M (a shared count falls with the voxel's square)."""
-    if n_points(fine) <= 4 * budget:
+    that fits, chosen from the count at PROBE_VOXEL_M (a shared count falls with the voxel's square), which a
+    sample of the points finds (a voxel that big holds many fine points)."""
+    total = n_points(fine)
+    if total <= 4 * budget:
         shared = share_voxels(fine, poses)
         if n_points(shared) <= budget:
             return shared
-    voxel = max(fine.voxel_m, PROBE_VOXEL_M)
-    level = coarser(fine, voxel)
-    count = n_points(share_voxels(level, poses))
-    want = float(np.ceil(voxel * np.sqrt(count / budget) * 1.05 * 10.0) / 10.0)  # to 0.1 m, a margin of 5 %
+    sample = Overview([p[:: max(1, total // (4 * budget))] for p in fine.points], fine.voxel_m)
+    count = n_points(share_voxels(sample, poses, PROBE_VOXEL_M))
+    want = float(np.ceil(PROBE_VOXEL_M * np.sqrt(count / budget) * 1.05 * 10.0) / 10.0)  # to 0.1 m, 5 % margin
     want = max(want, round(fine.voxel_m * 1.2, 1))
     while True:  # the count falls as the voxel grows: one or two rounds
-        shared = share_voxels(level if want >= voxel else coarser(fine, want), poses, want)
+        shared = share_voxels(fine, poses, want)
         if n_points(shared) <= budget:
             return shared
         want = round(want * 1.2, 1)
+
+
+def load_map_level(root: str | Path | None, fine: Overview, poses: np.ndarray, budget: int = MAP_POINTS) -> Overview:
+    """map_level, cached in the scene folder for these scans and poses (a big map's takes seconds)."""
+    if root is None or n_points(fine) <= 4 * budget:
+        return map_level(fine, poses, budget)
+    root = Path(root)
+    try:
+        fp = _fingerprint(root, len(fine))
+    except OSError:
+        return map_level(fine, poses, budget)
+    h = hashlib.sha1(fp.tobytes())
+    for a in (np.ascontiguousarray(poses, np.float64), np.array([budget, fine.voxel_m, n_points(fine)])):
+        h.update(a.tobytes())
+    path = root / CACHE_DIR / f"map_{h.hexdigest()[:16]}.npz"
+    if path.is_file():
+        try:
+            with np.load(path) as z:
+                return Overview(np.split(z["points"], z["offsets"][1:-1]), float(z["voxel_m"]))
+        except (OSError, ValueError, KeyError):
+            pass  # unreadable: build it again
+    level = map_level(fine, poses, budget)
+    try:
+        for old in path.parent.glob("map_*.npz"):  # the level of other poses: not needed again
+            old.unlink(missing_ok=True)
+        _save(path, level.points, voxel_m=level.voxel_m)
+    except OSError:
+        pass  # a read-only scene folder: no cache
+    return level
 
 
 def detail_level(fine: Overview, poses: np.ndarray, focus: np.ndarray, budget: int = DETAIL_POINTS,

@@ -25,7 +25,9 @@ Semantics:
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 import threading
 import warnings
 from collections.abc import Callable, Iterable
@@ -42,6 +44,8 @@ from fact.mapping.degeneracy import Constraint, scan_constraint
 from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, Scored, Unscorable, summarise
 from fact.triage import Evidence, flags, pair_flags, priority
 from factviz.journal import JOURNAL_NAME, Entry, Journal, finite, matrix
+
+CACHE_DIR = ".factviz_cache"  # in a scene folder: what the viewer computes once (solved map, overview, map level)
 
 # fixed: applied and better than before (Review._improves); changed: applied on the expert's word though it is not
 Status = Literal["unreviewed", "accepted", "fixed", "changed", "rejected"]
@@ -214,6 +218,7 @@ class Review:
         self._undone: list[_Change] = []
         self._seq = 0
         self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
+        self._solved: dict[str, np.ndarray] = {}  # _solve's last results, by what they were solved from
         self._evidence()
         self.last_fix_note = ""  # what the last fix_flagged did, also when it applied nothing
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
@@ -258,9 +263,34 @@ class Review:
         return flags(self.evidence(k))
 
     def _solve(self) -> np.ndarray:
-        """The map of the active edges, expert edges hard (solve_map)."""
+        """The map of the active edges, expert edges hard (solve_map); the last few kept, and the latest in the
+        scene folder (a sequence's graph takes seconds to optimise: a reopened scene finds it there)."""
         active = [s.edge for s in self.states if s.active]
-        return solve_map(self.scene.poses, active, {s.edge.key for s in self.states if s.expert})
+        hard = {s.edge.key for s in self.states if s.expert}
+        h = hashlib.sha1(np.ascontiguousarray(self.scene.poses, np.float64).tobytes())
+        for e in active:
+            h.update(repr((e.target, e.source, e.kind, e.key in hard)).encode())
+            h.update(np.ascontiguousarray(e.T, np.float64).tobytes() + np.ascontiguousarray(e.information).tobytes())
+        key = h.hexdigest()[:20]
+        if key in self._solved:
+            return self._solved[key].copy()
+        path = None if self.root is None else self.root / CACHE_DIR / f"solved_{key}.npy"
+        solved = None
+        if path is not None and path.is_file():
+            try:
+                solved = np.load(path)
+                solved = solved if solved.shape == self.poses.shape else None
+            except (OSError, ValueError):
+                solved = None  # unreadable: solve again
+        if solved is None:
+            solved = solve_map(self.scene.poses, active, hard)
+            if path is not None:
+                try:
+                    _keep_only(path, solved)
+                except OSError:
+                    pass  # a read-only scene folder: no cache
+        self._solved = {**dict(list(self._solved.items())[-3:]), key: solved}
+        return solved.copy()
 
     def _evidence(self, solved: np.ndarray | None = None) -> None:
         """The graph's evidence on the edges as they are measured now (fact.mapping.evidence): how far the solved
@@ -771,6 +801,16 @@ def _probs(p: EdgePrediction | None) -> list[float] | None:
 def flagged(pred: EdgePrediction | None) -> bool:
     """Whether a prediction puts the edge in a bad class (epsilon >= 0.25 m)."""
     return pred is not None and pred.predicted_class >= BAD_CLASS
+
+
+def _keep_only(path: Path, poses: np.ndarray) -> None:
+    """Write a solved map (atomically), the folder's other solved maps removed."""
+    path.parent.mkdir(exist_ok=True)
+    for old in path.parent.glob("solved_*.npy"):
+        old.unlink(missing_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
+    np.save(tmp, poses)
+    os.replace(tmp, path)
 
 
 def solve_map(poses: np.ndarray, edges: list[Edge], hard: set[tuple[int, int]]) -> np.ndarray:

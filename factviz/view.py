@@ -13,7 +13,6 @@ import numpy as np
 
 from fact.geometry import N_CLASSES, class_label
 from fact.predict import EdgePrediction
-from factviz.app import log
 from factviz.draw import (
     INSUFFICIENT_COLOR,
     REJECTED_COLOR,
@@ -21,14 +20,12 @@ from factviz.draw import (
     SUSPECT_COLOR,
     batched_wxyz_position,
     class_color,
-    colormap,
     cylinder_mesh,
     edge_instances,
     legend_html,
     scan_colors,
-    world_heights,
 )
-from factviz.overview import DETAIL_RADIUS_M, OVERVIEW_VOXEL_M, detail_level
+from factviz.mapclouds import MapClouds
 from factviz.review import flagged
 
 MAP_COLOURS = ("height", "scan", "class of incoming edge")
@@ -36,8 +33,8 @@ REVIEWED = {"all": None, "unreviewed": False, "reviewed": True}
 SUSPECTS = {"all edges": False, "suspects only": True}  # suspects: flagged by FACT, kinematics or the loops
 EDGE_RADIUS = {"odometry": 1.0, "loop": 0.7, "rejected": 0.4}  # x the scene's edge scale
 INSPECT_SCALE = 0.12  # thinner edges while a pair is open
-POINT_SIZE_M = 0.18
 AXES_RADIUS_M = 0.05
+AXES_UP_TO = 1000  # scans: a longer sequence opens with its sensor poses hidden (thousands of axes draw slowly)
 NO_CHOICE = "(choose an edge)"
 QUEUE_LISTED = 300  # queue entries in the edge list (a sequence has thousands; the worst come first)
 EDGE_MATERIAL = "standard"
@@ -74,11 +71,7 @@ class ClientView:
         self.incoming = {s.edge.source: k for k, s in enumerate(self.review.states)
                          if s.edge.kind == "odometry" and s.edge.source == s.edge.target + 1}  # fmt: skip
         self.palette = scan_colors(len(scene))
-        self._scan_keys: dict[int, tuple] = {}  # per scan: what its map colours were made from
-        self.detail: dict[int, object] = {}  # the fine scans near the focus (a big map's level of detail)
-        self._detail_keys: dict[int, tuple] = {}
-        self._detail_focus: np.ndarray | None = None
-        self._scan_poses = np.full((len(scene), 4, 4), np.nan)
+        self.clouds = MapClouds(self)
         client.gui.configure_theme(control_width="large", show_share_button=False)
         client.gui.main_panel.dock_right()
         with client.atomic():
@@ -122,7 +115,8 @@ class ClientView:
             self.frame_btn = gui.add_button("View whole map", icon="zoom-out-area", hint="hotkey M")
             self.frame_btn.on_click(lambda e: self._frame_map())
             self.colour_dd = gui.add_dropdown("Colour scans by", MAP_COLOURS, initial_value=MAP_COLOURS[0])
-            self.show_axes = gui.add_checkbox("Sensor poses", True)
+            self.show_axes = gui.add_checkbox("Sensor poses", len(self.review.scene) <= AXES_UP_TO,
+                                              hint="one set of axes per scan")  # fmt: skip
             self.map_with_pair = gui.add_checkbox("Map while inspecting", False, hint="show the map around a pair")
             self.show_opened = gui.add_checkbox("Map as opened (before)", False, hint="poses before any fix")
             gui.add_markdown("**Edges shown and queued**")
@@ -166,38 +160,12 @@ class ClientView:
     def map_poses(self) -> np.ndarray:
         return np.asarray(self.review.scene.poses if self.show_opened.value else self.review.poses)
 
-    def _scan_colours(self, k: int, T: np.ndarray, pts: np.ndarray, keys: dict) -> np.ndarray | None:
-        """Colours of scan k's points ``pts`` at pose T; None where ``keys`` (per scan: what its colours were made
-        from) shows they are unchanged, and keys updated otherwise."""
-        mode = self.colour_dd.value
-        if mode == "height":
-            key = (mode, T.tobytes())
-            make = lambda: colormap(world_heights(pts, T), *self.app.height_range, "height")  # noqa: E731
-        elif mode == "scan":
-            key = (mode,)
-            make = lambda: np.tile(self.palette[k], (len(pts), 1))  # noqa: E731
-        else:
-            e = self.incoming.get(k)
-            p = None if e is None else self.review.states[e].prediction
-            c = None if p is None else p.predicted_class
-            key = (mode, c)
-            make = lambda: np.tile(class_color(c), (len(pts), 1))  # noqa: E731
-        if keys.get(k) == key:
-            return None
-        keys[k] = key
-        return make()
-
     def _draw_map(self) -> None:
         sc, poses = self.client.scene, self.map_poses()
         wx, pos = batched_wxyz_position(poses)
-        self.scans = []
-        size = POINT_SIZE_M * max(1.0, self.app.overview.voxel_m / OVERVIEW_VOXEL_M) ** 0.5  # a coarse level fills in
-        for k, pts in enumerate(self.app.overview.points):
-            colours = self._scan_colours(k, poses[k], pts, self._scan_keys)
-            self.scans.append(sc.add_point_cloud(f"/map/scan_{k:04d}", pts, colours, point_size=size,
-                                                 precision="float32", point_shading="flat", wxyz=wx[k], position=pos[k]))  # fmt: skip
-        self._scan_poses = poses.copy()
-        self.axes = sc.add_batched_axes("/map/poses", wx, pos, axes_length=0.8, axes_radius=AXES_RADIUS_M)
+        self.clouds.draw(poses)
+        self.axes = sc.add_batched_axes("/map/poses", wx, pos, axes_length=0.8, axes_radius=AXES_RADIUS_M,
+                                        visible=bool(self.show_axes.value))  # fmt: skip
         lo, hi = self.app.map_box(poses)
         size = float(np.ceil((max(hi[:2] - lo[:2]) + 20.0) / 50.0) * 50.0)
         ground = float(self.app.height_range[0])
@@ -217,29 +185,22 @@ class ClientView:
         self._update_queue()
 
     def _camera_moved(self, _camera) -> None:
-        """A big map: the fine scans follow the camera's focus once it has moved a quarter of their radius."""
+        """A big map: the fine scans follow the camera's focus (factviz.mapclouds)."""
         focus = np.asarray(self.client.camera.look_at, np.float64)
-        if self._detail_focus is None or np.linalg.norm(focus[:2] - self._detail_focus[:2]) > DETAIL_RADIUS_M / 4:
+        if self.clouds.moved_to(focus):
             self.draw_detail(focus)
 
     def draw_detail(self, focus: np.ndarray) -> None:
-        """The fine scans around ``focus`` (world xyz), in place of those drawn before (factviz.overview.detail_level)."""
+        """The fine scans around ``focus`` (world xyz), in place of those drawn before."""
         t = time.perf_counter()
         with self.lock, self.client.atomic():
-            self._detail_focus = np.asarray(focus, np.float64)
-            poses, sc = self.map_poses(), self.client.scene
-            for node in self.detail.values():
-                node.remove()
-            self.detail, self._detail_keys = {}, {}
-            inspecting = self.selected is not None and not self.map_with_pair.value
-            for k, pts in zip(*detail_level(self.app.fine, poses, focus)):
-                wx, pos = batched_wxyz_position(poses[k])
-                self.detail[k] = sc.add_point_cloud(
-                    f"/detail/scan_{k:04d}", pts, self._scan_colours(k, poses[k], pts, self._detail_keys),
-                    point_size=POINT_SIZE_M, precision="float32", point_shading="flat", wxyz=wx[0], position=pos[0],
-                    visible=not inspecting)  # fmt: skip
-        log(f"detail {sum(len(n.points) for n in self.detail.values())} points")
+            n = self.clouds.draw_detail(focus, self.map_poses(), not self._inspecting())
+        self.app.note(f"detail {n} points")
         self.app.record("detail_sent", time.perf_counter() - t)
+
+    def _inspecting(self) -> bool:
+        """Whether the map is hidden for the open pair."""
+        return self.selected is not None and not self.map_with_pair.value
 
     def _frame_map(self) -> None:
         """Camera across the long side of the map, looking down obliquely, the whole map in view."""
@@ -296,23 +257,10 @@ class ClientView:
         """Repaint from the shared Review: poses, colours, edges, queue, history buttons, the pair panel."""
         if self.closed:
             return
+        t = time.perf_counter()
         with self.lock, self.client.atomic():
             poses = self.map_poses()
-            inspecting = self.selected is not None and not self.map_with_pair.value
-            for k, node in enumerate(self.scans):
-                if not np.array_equal(poses[k], self._scan_poses[k]):
-                    node.wxyz, node.position = batched_wxyz_position(poses[k])[0][0], poses[k][:3, 3]
-                colours = self._scan_colours(k, poses[k], self.app.overview.points[k], self._scan_keys)
-                if colours is not None:
-                    node.colors = colours
-                node.visible = not inspecting
-            for k, node in self.detail.items():
-                node.wxyz, node.position = batched_wxyz_position(poses[k])[0][0], poses[k][:3, 3]
-                colours = self._scan_colours(k, poses[k], node.points, self._detail_keys)
-                if colours is not None:
-                    node.colors = colours
-                node.visible = not inspecting
-            self._scan_poses = poses.copy()
+            self.clouds.update(poses, not self._inspecting())
             wx, pos = batched_wxyz_position(poses)
             self.axes.batched_wxyzs, self.axes.batched_positions = wx, pos
             self.axes.visible = bool(self.show_axes.value)
@@ -321,6 +269,7 @@ class ClientView:
             self._update_history_buttons()
             self.pair.refresh()
             self.export.refresh()
+        self.app.record("refresh_sent", time.perf_counter() - t)
 
     def _update_edges(self, poses: np.ndarray) -> None:
         """Edge tubes through the filters (the queue is refreshed with them), and the selected edge's halo."""
@@ -391,9 +340,7 @@ class ClientView:
             self.selected = k
             self.pair.open(k)
             poses = self.map_poses()
-            inspecting = k is not None and not self.map_with_pair.value
-            for node in (*self.scans, *self.detail.values()):
-                node.visible = not inspecting
+            self.clouds.set_visible(not self._inspecting())
             self._update_edges(poses)
             self._update_queue()
         self.client.flush()

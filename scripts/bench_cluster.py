@@ -20,6 +20,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
 from ray_head import local_head  # noqa: E402
 
+from fact.cluster import ray_inputs, ray_scenes  # noqa: E402
 from fact.io.scene import load_scene, save_scene  # noqa: E402
 from fact.learn.dataset import BuildConfig, build_dataset  # noqa: E402
 from fact.learn.shards import load_shard, shard_files  # noqa: E402
@@ -52,23 +53,35 @@ def main() -> None:
     cfg = BuildConfig(n_scenes=a.scenes, scans_per_scene=12, gaps=(1, 2), sensors=("hdl32",), workers=2)
     _, t_build_local = timed(lambda: build_dataset(cfg, tmp / "local", progress=False))
     with local_head(tmp / "ray") as head:
-        remote, t_ray = timed(lambda: predict_scene(scene, predictor, progress=False, ray=head, scene_dir=scene_dir,
-                                                    work=tmp / "edges"))  # fmt: skip
-        _, t_build_ray = timed(lambda: build_dataset(cfg, tmp / "shards-ray", progress=False, ray=head))
-    same_predictions = all(
-        (x is None and y is None) or (type(x) is type(y) and getattr(x, "predicted_class", None)
-                                      == getattr(y, "predicted_class", None)
-                                      and np.allclose(getattr(x, "probabilities", 0), getattr(y, "probabilities", 0),
-                                                      rtol=0, atol=1e-6))
-        for x, y in zip(local, remote)
-    )  # fmt: skip
+
+        def on_ray(work: str):
+            return timed(
+                lambda: predict_scene(scene, predictor, progress=False, inputs=ray_inputs(head, scene_dir, tmp / work))
+            )
+
+        remote, t_ray = on_ray("edges")  # its workers start (and import fact) on the first tasks
+        again, t_warm = on_ray("edges-again")  # the same workers, every edge computed again
+        scenes_on = ray_scenes(head)
+        _, t_build_ray = timed(lambda: build_dataset(cfg, tmp / "shards-ray", progress=False, scenes=scenes_on))
+
+    def same(a: list, b: list) -> bool:
+        return all(
+            (x is None and y is None) or (type(x) is type(y) and getattr(x, "predicted_class", None)
+                                          == getattr(y, "predicted_class", None)
+                                          and np.allclose(getattr(x, "probabilities", 0), getattr(y, "probabilities", 0),
+                                                          rtol=0, atol=1e-6))
+            for x, y in zip(a, b)
+        )  # fmt: skip
+
     pairs = list(zip(shard_files(tmp / "local"), shard_files(tmp / "shards-ray")))
     feature_diff = max(float(np.abs(load_shard(p)["features"] - load_shard(q)["features"]).max()) for p, q in pairs)
     same_items = all(np.array_equal(load_shard(p)[f], load_shard(q)[f]) for p, q in pairs for f in ("key", "label"))
     doc = {
         "machine": "2 cores; Ray head of 2 CPUs on 127.0.0.1; local pool of 2 workers",
         "predict": {"edges": len(scene.edges), "local_s": round(t_local, 1), "ray_s": round(t_ray, 1),
-                    "ray_over_local": round(t_ray / t_local, 3), "same_predictions": same_predictions},
+                    "ray_over_local": round(t_ray / t_local, 3), "ray_warm_s": round(t_warm, 1),
+                    "ray_warm_over_local": round(t_warm / t_local, 3),
+                    "same_predictions": same(local, remote) and same(local, again)},
         "dataset_build": {"scenes": a.scenes, "scans_per_scene": 12, "samples": sum(len(load_shard(p)["key"])
                           for p in shard_files(tmp / "local")), "local_s": round(t_build_local, 1),
                           "ray_s": round(t_build_ray, 1), "ray_over_local": round(t_build_ray / t_build_local, 3),

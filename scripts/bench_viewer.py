@@ -120,6 +120,29 @@ def bench_select(server: Server, page: Any, n: int) -> dict[str, Any]:
             "server_median_s": median(server_s), "browser_median_s": median(frame)}  # fmt: skip
 
 
+def bench_filter(server: Server, page: Any, n: int) -> dict[str, Any]:
+    """Toggle the I0 class filter n times: the click until the queue's count has changed."""
+    from fact.geometry import class_label
+
+    page.get_by_text("Map and filters", exact=True).first.click()
+    box = page.get_by_label(class_label(0), exact=True)
+    browser_s = []
+    for _ in range(n):
+        before = page.get_by_text("edges through the filters").first.inner_text()
+        t = time.perf_counter()
+        box.click()
+        page.wait_for_function("(t) => !document.body.innerText.includes(t)", arg=before.split(",")[0],
+                               timeout=30_000)  # fmt: skip
+        browser_s.append(time.perf_counter() - t)
+        page.wait_for_timeout(300)
+    if n % 2:
+        box.click()  # the filter as it was
+    page.get_by_text("Map and filters", exact=True).first.click()
+    server_s = server.wait_time("refresh_sent", n)[-n:]
+    return {"toggles": n, "server_s": server_s, "browser_s": browser_s,
+            "server_median_s": median(server_s), "browser_median_s": median(browser_s)}  # fmt: skip
+
+
 def bench_snap(server: Server, page: Any, n: int) -> dict[str, Any]:
     """Nudge y of the open pair by 0.1 m n times (cancelled in between): field to the proposal's score."""
     page.get_by_text("Snap gizmo", exact=True).first.click()
@@ -162,7 +185,7 @@ def bench_predict(browser: Any, scene: Path, tmp: Path, port: int | None) -> dic
 
 def table(result: dict[str, Any], targets: dict[str, float] = TARGETS) -> str:
     """The headline numbers against the targets, one row each."""
-    st, se, sn, pr = (result.get(k) or {} for k in ("startup", "select", "snap", "predict"))
+    st, se, sn, fi, pr = (result.get(k) or {} for k in ("startup", "select", "snap", "filter", "predict"))
     rows = [
         ("startup: launch → map drawn (browser)", st.get("launch_to_map_drawn_s"), targets["startup_s"]),
         ("startup: startup_to_map_sent (server)", st.get("server_startup_to_map_sent_s"), targets["startup_s"]),
@@ -170,6 +193,8 @@ def table(result: dict[str, Any], targets: dict[str, float] = TARGETS) -> str:
         ("select_to_pair_sent, median (server)", se.get("server_median_s"), targets["select_s"]),
         ("snap nudge → score, median (browser)", sn.get("browser_median_s"), targets["snap_s"]),
         ("snap_release_to_score_shown, median (server)", sn.get("server_median_s"), targets["snap_s"]),
+        ("filter toggle → queue shown, median (browser)", fi.get("browser_median_s"), targets["select_s"]),
+        ("refresh_sent, median (server)", fi.get("server_median_s"), targets["select_s"]),
         ("predict: projected for 150 edges", pr.get("projected_150_edges_s"), targets["predict_150_edges_s"]),
     ]
     lines = [f"{'measure':<46} {'seconds':>8} {'target':>7}  ok", "-" * 67]
@@ -201,6 +226,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--selects", type=int, default=5, help="edges to select (median)")
     ap.add_argument("--snaps", type=int, default=3, help="snap nudges (median)")
     ap.add_argument("--scale", action="store_true", help="the whole-sequence scene and its targets (see above)")
+    ap.add_argument("--points", type=int, help="the viewer's --points (default its own)")
     args = ap.parse_args(argv)
     from playwright.sync_api import sync_playwright
 
@@ -215,16 +241,19 @@ def main(argv: list[str] | None = None) -> int:
         if not (scene / "predictions.json").exists():
             ground_truth_predictions(scene)
     result: dict[str, Any] = {"scene": str(scene), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
-                              "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": targets}  # fmt: skip
+                              "overview_cached": (scene / ".factviz_cache").is_dir(), "targets": targets,
+                              "viewer_points": args.points}  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_viewer_") as tmp, sync_playwright() as pw:
         browser = launch_chromium(pw)
         predicted = (scene / "predictions.json").exists()
-        server = Server(scene, Path(tmp) / "factviz.log", args.port)
+        options = () if args.points is None else ("--points", str(args.points))
+        server = Server(scene, Path(tmp) / "factviz.log", args.port, options=options)
         try:
             page = open_page(browser, server.url)
             result["startup"] = bench_startup(server, page, predicted)
             result["select"] = bench_select(server, page, args.selects)
             result["snap"] = bench_snap(server, page, args.snaps)
+            result["filter"] = bench_filter(server, page, 4)
             if args.scale:
                 result["server_memory_gb"] = server_memory_gb(server)
                 result["browser_points"] = points_sent(server)

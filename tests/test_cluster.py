@@ -15,6 +15,7 @@ from ray_head import local_head
 from simdrive import urban_drive
 from test_predict import weights  # noqa: F401 (fixture)
 
+from fact.cluster import ray_inputs, ray_scenes
 from fact.errors import FactError
 from fact.io.scene import save_scene
 from fact.predict import Predictor, predict_scene
@@ -65,11 +66,10 @@ def test_ray_tasks_score_as_the_local_pool_with_a_worker_killed(head, scene_dir,
 
     scene = load_scene(scene_dir)
     local = predict_scene(scene, Predictor(weights), progress=False)
-    result = []
+    result, on_ray = [], ray_inputs(head, scene_dir, tmp_path / "edges")
 
     def run():
-        result.append(predict_scene(scene, Predictor(weights), progress=False, ray=head, scene_dir=scene_dir,
-                                    work=tmp_path / "edges"))  # fmt: skip
+        result.append(predict_scene(scene, Predictor(weights), progress=False, inputs=on_ray))
 
     t = threading.Thread(target=run)
     t.start()
@@ -83,15 +83,13 @@ def test_ray_tasks_score_as_the_local_pool_with_a_worker_killed(head, scene_dir,
 
     # a rerun finds every edge done: no task runs, the same predictions
     t0 = time.perf_counter()
-    again = predict_scene(scene, Predictor(weights), progress=False, ray=head, scene_dir=scene_dir,
-                          work=tmp_path / "edges")  # fmt: skip
+    again = predict_scene(scene, Predictor(weights), progress=False, inputs=on_ray)
     _same(again, local)
     assert time.perf_counter() - t0 < 5
     # a lost edge file is computed again, and only it
     lost = sorted((tmp_path / "edges").glob("*.npz"))[3]
     lost.unlink()
-    _same(predict_scene(scene, Predictor(weights), progress=False, ray=head, scene_dir=scene_dir,
-                        work=tmp_path / "edges"), local)  # fmt: skip
+    _same(predict_scene(scene, Predictor(weights), progress=False, inputs=on_ray), local)
     assert lost.exists()
 
 
@@ -116,7 +114,7 @@ def test_a_ray_dataset_build_writes_the_local_builds_shards_with_a_worker_killed
 
     def run():
         try:
-            build_dataset(cfg, tmp_path / "ray", progress=False, ray=head)
+            build_dataset(cfg, tmp_path / "ray", progress=False, scenes=ray_scenes(head))
         except Exception as exc:
             errors.append(exc)
 
@@ -142,6 +140,6 @@ def test_a_ray_dataset_build_writes_the_local_builds_shards_with_a_worker_killed
     last.unlink()
     done = tmp_path / "ray" / "done.txt"
     done.write_text("".join(k + "\n" for k in done.read_text().split() if k not in keys))
-    build_dataset(cfg, tmp_path / "ray", progress=False, ray=head)
+    build_dataset(cfg, tmp_path / "ray", progress=False, scenes=ray_scenes(head))
     assert [p.name for p in shard_files(tmp_path / "ray")] == [p.name for p in local]
     np.testing.assert_allclose(load_shard(last)["features"], load_shard(local[-1])["features"], atol=1e-6)

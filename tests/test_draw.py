@@ -193,3 +193,31 @@ def test_the_fine_scans_are_those_nearest_the_focus_within_the_budget():
     ks, pts = detail_level(fine, poses, np.array([31.0, 0.0, 0.0]), budget=2500, radius_m=25.0)
     assert ks == [3, 4] and sum(len(p) for p in pts) == 2400
     assert detail_level(fine, poses, np.array([500.0, 0.0, 0.0])) == ([], [])
+
+
+def test_a_run_of_scans_is_drawn_in_its_first_scans_frame_and_moves_as_one():
+    from types import SimpleNamespace
+
+    from fact.geometry import from_xyz_rpy
+    from factviz.mapclouds import MapClouds, scan_runs
+    from factviz.overview import Overview
+
+    assert [len(r) for r in scan_runs(450, 200)] == [3] * 150 and [len(r) for r in scan_runs(150, 200)] == [1] * 150
+    assert [(r.start, r.stop) for r in scan_runs(7, 3)] == [(0, 3), (3, 6), (6, 7)]
+    rng = np.random.default_rng(4)
+    clouds = [rng.uniform(-5, 5, (50, 3)).astype(np.float32) for _ in range(4)]
+    poses = np.stack([from_xyz_rpy(3.0 * k, 0.5 * k, 0.1, 0.0, 0.02, 0.1 * k) for k in range(4)])
+    view = SimpleNamespace(app=SimpleNamespace(overview=Overview(clouds, 0.4), fine=None, height_range=(0.0, 1.0)),
+                           colour_dd=SimpleNamespace(value="scan"), palette=scan_colors(4), incoming={})  # fmt: skip
+    mc = MapClouds(view)
+    pts, cols = mc._cloud(range(4), clouds, poses, poses[0])
+    world = np.concatenate([p @ T[:3, :3].T + T[:3, 3] for p, T in zip(clouds, poses)])
+    assert np.allclose(pts @ poses[0][:3, :3].T + poses[0][:3, 3], world, atol=1e-4)
+    assert np.array_equal(cols[:50], np.tile(scan_colors(4)[0], (50, 1)))
+    moved = from_xyz_rpy(10.0, -4.0, 0.0, 0.0, 0.0, 0.7) @ poses  # the whole run moved rigidly: only its pose changes
+    assert mc._same(mc._run_state(range(4), moved), mc._run_state(range(4), poses))
+    bent = poses.copy()
+    bent[2] = bent[2] @ from_xyz_rpy(0.0, 0.3, 0.0, 0.0, 0.0, 0.0)
+    assert not mc._same(mc._run_state(range(4), bent), mc._run_state(range(4), poses))
+    view.colour_dd.value = "height"  # height colours follow the world pose: a rigid move recolours
+    assert not mc._same(mc._run_state(range(4), moved), mc._run_state(range(4), poses))

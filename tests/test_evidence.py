@@ -7,7 +7,7 @@ import pytest
 from test_registration import make_scan, make_world
 
 from fact.errors import FactError
-from fact.geometry import from_xyz_rpy, make_T, relative, se3_exp, se3_log
+from fact.geometry import from_xyz_rpy, invert, make_T, relative, se3_exp, se3_log
 from fact.io.scene import Edge, Scan, Scene, odometry_edges
 from fact.mapping.evidence import (
     VehicleLimits,
@@ -364,3 +364,47 @@ def test_registration_drift_is_the_offset_it_undoes():
     assert registration_drift(source, target, delta) < 0.02
     off = delta @ make_T(np.eye(3), [0.3, 0.0, 0.0])
     assert registration_drift(source, target, off) == pytest.approx(0.3, abs=0.02)
+
+
+def _branching(scene):
+    """The laps with odometry (19, 20) replaced by (0, 20): still a tree, no longer a chain."""
+    scene.edges = [e for e in scene.edges if e.key != (19, 20)]
+    scene.edges.append(Edge(0, 20, relative(scene.poses[0], scene.poses[20]) @ make_T(t=np.array([0.0, 0.2, 0])),
+                            "odometry"))  # fmt: skip
+    return scene
+
+
+def _with_gap(scene):
+    """The laps with an odometry edge stored backwards, a loop backwards in time, and (44, 45) gone: two trees."""
+    scene.edges[12] = Edge(13, 12, invert(scene.edges[12].T), "odometry")
+    scene.edges.append(Edge(50, 8, relative(scene.poses[50], scene.poses[8]), "loop"))
+    scene.edges = [e for e in scene.edges if e.key != (44, 45)]
+    return scene
+
+
+@pytest.mark.parametrize("shape", [_with_gap, _branching])
+def test_paths_read_from_the_odometry_forest_are_those_searched_edge_by_edge(monkeypatch, shape):
+    from fact.mapping import evidence
+
+    scene = laps(range(0, 40, 3))
+    slide(scene, 30, (0.2, 1.0, 0))
+    scene = shape(scene)
+    paths = evidence._OdometryPaths(len(scene), scene.edges)
+    assert paths.forest and paths.chain == (shape is _with_gap)
+    forest = loop_cycles(scene)
+    original_init = evidence._OdometryPaths.__init__
+
+    def searched(self, n, edges):
+        original_init(self, n, edges)
+        self.forest = False  # every path searched breadth first, composed edge by edge
+
+    monkeypatch.setattr(evidence._OdometryPaths, "__init__", searched)
+    each = loop_cycles(scene)
+    assert [(c.loop, c.path, c.consistent) for c in forest] == [(c.loop, c.path, c.consistent) for c in each]
+    assert any(not c.consistent for c in each) and any(c.consistent for c in each)
+    if shape is _with_gap:
+        assert len(forest) < sum(e.kind == "loop" for e in scene.edges)  # the loops across the gap: none
+    for a, b in zip(forest, each):
+        assert a.length == pytest.approx(b.length, abs=1e-9)
+        assert a.residual_m == pytest.approx(b.residual_m, abs=1e-9)
+        assert a.residual_rad == pytest.approx(b.residual_rad, abs=1e-9)

@@ -32,6 +32,7 @@ STAGES = (
     ("fact.sim", "fact.baselines"),
     ("fact.learn",),
     ("fact.predict", "fact.repair", "fact.triage"),
+    ("fact.cluster",),
     ("fact.eval",),
     ("fact.adapt",),
     ("fact.cli",),
@@ -46,7 +47,7 @@ VIEWER_MODEL = (
     "factviz.eval_repair",
 )
 VIEWER_DRAWING = ("factviz.app", "factviz.view", "factviz.pairview", "factviz.draw", "factviz.overview",
-                  "factviz.export_panel", "factviz.worker")  # fmt: skip
+                  "factviz.mapclouds", "factviz.export_panel", "factviz.worker")  # fmt: skip
 
 
 def modules() -> dict[str, Path]:

@@ -69,13 +69,13 @@ class Server:
     ``t0`` is taken just before the launch; the constructor returns once the server listens.
     """
 
-    def __init__(self, scene: Path, log: Path, port: int | None = None, timeout: float = 120):
+    def __init__(self, scene: Path, log: Path, port: int | None = None, timeout: float = 120, options=()):
         self.port = port or free_port()
         self.log = log
         self.t0 = time.perf_counter()
         self._log_file = open(log, "w")  # noqa: SIM115 (closed in stop)
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from factviz.cli import main; main()", str(scene), "--port", str(self.port)],
+            [sys.executable, "-c", "from factviz.cli import main; main()", str(scene), "--port", str(self.port), *options],
             stdout=subprocess.DEVNULL, stderr=self._log_file, cwd=REPO,
         )  # fmt: skip
         self.url = f"http://127.0.0.1:{self.port}"

@@ -256,9 +256,10 @@ def _shard_meta(cfg: BuildConfig) -> ShardMeta:
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
 
 
-def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, ray: str | None = None) -> dict:
-    """Build (or resume) a shard folder; returns the class histogram of everything written so far. With ``ray``
-    (a cluster address) each scene is a Ray task (fact.cluster.ray_scene_samples); the shards are the same."""
+def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scenes=None) -> dict:
+    """Build (or resume) a shard folder; returns the class histogram of everything written so far. The scenes'
+    samples come from the local pool, or from ``scenes(cfg, todo, out)``, an iterator of each scene's in order
+    (fact.cluster.ray_scenes: Ray tasks); the shards are the same."""
     check_resume(cfg, out)
     with ShardWriter(out, _shard_meta(cfg)) as writer:
         todo = []
@@ -267,12 +268,7 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, ray:
             items = [it for it in scene_items(cfg, name, cfg.scans_per_scene) if it[0] not in writer]
             if items:
                 todo.append((k, name, items))
-        if ray is None:
-            results = _local_scene_samples(cfg, todo, progress)
-        else:
-            from fact.cluster import ray_scene_samples
-
-            results = ray_scene_samples(ray, cfg, todo, Path(out))
+        results = _local_scene_samples(cfg, todo, progress) if scenes is None else scenes(cfg, todo, Path(out))
         # results first: its generator runs to its end (a Ray run then removes the last scene's file)
         for samples, (_, _, items) in tqdm(zip(results, todo), total=len(todo), desc="scenes", unit="scene",
                                            disable=not progress):  # fmt: skip

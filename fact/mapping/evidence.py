@@ -48,7 +48,7 @@ cannot see it, the map or FACT may.
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
 from itertools import islice
@@ -56,7 +56,7 @@ from typing import Literal
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import breadth_first_order
+from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from fact.errors import FactError
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, invert, relative, rotation_angle, se3_exp, se3_log
@@ -284,25 +284,69 @@ def _off_measured_speed(s: _Step, lim: VehicleLimits) -> float | None:
     return abs(float(np.linalg.norm(s.rate[3:])) - s.measured_speed) / _speed_tolerance(s, lim)
 
 
-def _odometry_paths(n: int, edges: Sequence[Edge]) -> Callable[[int, int], list[tuple[int, int, int]] | None]:
-    """A function giving the breadth-first odometry path from scan i to j as (from, to, edge index) steps."""
-    index: dict[tuple[int, int], int] = {}
-    for k, e in enumerate(edges):
-        if e.kind == "odometry":
-            index.setdefault((e.target, e.source), k)
-            index.setdefault((e.source, e.target), k)
-    rows, cols = zip(*index) if index else ((), ())
-    graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+class _OdometryPaths:
+    """Paths between scans along the odometry edges: ``paths(i, j)`` is (the edge indices from i to j, the chained
+    T_i_j, the path's summed translations), or None where the odometry does not join them. Breadth first from j
+    (fewest edges); where the odometry is a forest (a chain, as it usually is) its one path, read from each scan's
+    transform to the root of its tree, so that a sequence's thousand loops of thousands of edges cost little."""
 
-    def path(i: int, j: int) -> list[tuple[int, int, int]] | None:
-        pred = breadth_first_order(graph, j, directed=False, return_predecessors=True)[1]
-        steps = []
-        while i != j and pred[i] >= 0:
-            steps.append((i, int(pred[i]), index[(i, int(pred[i]))]))
-            i = int(pred[i])
-        return steps if i == j else None
+    def __init__(self, n: int, edges: Sequence[Edge]):
+        self.edges, self.index = edges, {}
+        for k, e in enumerate(edges):
+            if e.kind == "odometry" and e.target != e.source:
+                self.index.setdefault((e.target, e.source), k)
+                self.index.setdefault((e.source, e.target), k)
+        rows, cols = zip(*self.index) if self.index else ((), ())
+        self.graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+        self.length = np.array([float(np.linalg.norm(e.T[:3, 3])) for e in edges])
+        n_trees, self.tree = connected_components(self.graph, directed=False)
+        self.forest = len(self.index) // 2 == n - n_trees
+        if self.forest:
+            self.parent, self.step = np.full(n, -1), np.full(n, -1)
+            self.depth, self.dist = np.zeros(n, np.int64), np.zeros(n)
+            self.T_root = np.tile(np.eye(4), (n, 1, 1))
+            for root in np.unique(self.tree, return_index=True)[1]:
+                order, pred = breadth_first_order(self.graph, root, directed=False, return_predecessors=True)
+                for b in order[1:]:
+                    a = int(pred[b])
+                    m = self.index[(a, int(b))]
+                    self.parent[b], self.step[b], self.depth[b] = a, m, self.depth[a] + 1
+                    self.dist[b] = self.dist[a] + self.length[m]
+                    self.T_root[b] = self.T_root[a] @ self._oriented(m, a, int(b))
+            linked = self.parent >= 0
+            self.chain = bool(np.all(self.parent[linked] == np.flatnonzero(linked) - 1))  # scan k-1 -> k throughout
 
-    return path
+    def _oriented(self, m: int, a: int, b: int) -> np.ndarray:
+        """Edge m as T_a_b."""
+        return self.edges[m].T if self.edges[m].key == (a, b) else invert(self.edges[m].T)
+
+    def __call__(self, i: int, j: int) -> tuple[list[int], np.ndarray, float] | None:
+        if self.forest:
+            if self.tree[i] != self.tree[j]:
+                return None
+            T_ij, d = invert(self.T_root[i]) @ self.T_root[j], self.dist
+            if self.chain:  # the path is the steps between them
+                lo, hi = min(i, j), max(i, j)
+                steps = self.step[lo + 1 : hi + 1].tolist()
+                return (steps if i < j else steps[::-1]), T_ij, float(d[hi] - d[lo])
+            up, down, a, b = [], [], i, j
+            while a != b:
+                if self.depth[a] >= self.depth[b]:
+                    up.append(int(self.step[a]))
+                    a = self.parent[a]
+                else:
+                    down.append(int(self.step[b]))
+                    b = self.parent[b]
+            return up + down[::-1], T_ij, float(d[i] + d[j] - 2 * d[a])
+        pred = breadth_first_order(self.graph, j, directed=False, return_predecessors=True)[1]
+        path, chain, a = [], np.eye(4), i
+        while a != j and pred[a] >= 0:
+            b = int(pred[a])
+            m = self.index[(a, b)]
+            path.append(m)
+            chain = chain @ self._oriented(m, a, b)
+            a = b
+        return (path, chain, float(self.length[path].sum())) if a == j else None
 
 
 def loop_cycles(scene: Scene, poses: np.ndarray | None = None, *, edges: Sequence[Edge] | None = None) -> list[Cycle]:
@@ -314,18 +358,15 @@ def loop_cycles(scene: Scene, poses: np.ndarray | None = None, *, edges: Sequenc
     edges, n = scene.edges if edges is None else edges, len(scene)
     if poses is not None and np.shape(poses) != (n, 4, 4):
         raise FactError(f"{len(poses)} poses for {n} scans")
-    odometry_path, out = _odometry_paths(n, edges), []
+    paths, out = _OdometryPaths(n, edges), []
     for k, e in enumerate(edges):
-        if e.kind != "loop" or (path := odometry_path(e.target, e.source)) is None:
+        if e.kind != "loop" or (found := paths(e.target, e.source)) is None:
             continue
-        chain = np.eye(4)
-        for a, b, m in path:
-            chain = chain @ (edges[m].T if edges[m].key == (a, b) else invert(edges[m].T))
+        path, chain, length = found
         E = invert(e.T) @ (chain if poses is None else relative(poses[e.target], poses[e.source]))
-        length = float(sum(np.linalg.norm(edges[m].T[:3, 3]) for _, _, m in path))
         res_m, res_rad = float(np.linalg.norm(E[:3, 3])), rotation_angle(E)
         ok = res_m <= CYCLE_TOL_M + CYCLE_DRIFT * length and res_rad <= CYCLE_TOL_RAD + CYCLE_DRIFT_RAD_PER_M * length
-        out.append(Cycle(k, tuple(m for _, _, m in path), length, res_m, res_rad, ok))
+        out.append(Cycle(k, tuple(path), length, res_m, res_rad, ok))
     return out
 
 
