@@ -79,10 +79,10 @@ class ViewerApp:
         budget = int(points * MAP_SHARE)
         self.overview = load_map_level(review.root, self.fine, review.poses, budget) if overview is None else overview
         self.lod = self.overview.voxel_m > self.fine.voxel_m
-        self.detail_points = points - n_points(self.overview)  # the fine scans' near the focus
+        self.detail_points = points - n_points(self.overview)  # left for the fine scans near the focus
         if self.lod:
             log(
-                f"map level {self.overview.voxel_m:.1f} m voxels ({sum(len(p) for p in self.overview.points)} points),"
+                f"map level {self.overview.voxel_m:.1f} m voxels ({n_points(self.overview)} points),"
                 f" fine scans near the camera at {self.fine.voxel_m:.1f} m"
             )
         self.height_range = height_range(world_sample(self.overview, review.poses))
