@@ -72,6 +72,11 @@ def _write_edge(path: Path, f, drift: float | None) -> None:
         arrays.update(coords=f.coords, features=f.features)
     else:
         arrays["reason"] = np.str_("" if f is None else f)  # "": unscorable for another reason than overlap
+    _save(path, arrays)
+
+
+def _save(path: Path, arrays: dict) -> None:
+    """An npz written whole or not at all (a temporary name, then renamed): a killed task leaves no half file."""
     tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
     np.savez(tmp, **arrays)
     os.replace(tmp, path)
@@ -153,9 +158,7 @@ def _write_samples(path: Path, keys: list[str], samples: list) -> None:
                       eps=np.array([s.eps for s in made], np.float64), label=np.array([s.label for s in made]),
                       pair=np.array([s.pair for s in made], np.int64).reshape(len(made), 2),
                       **{f: np.array([str(getattr(s, f)) for s in made], dtype=str) for f in STR_FIELDS})  # fmt: skip
-    tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    _save(path, arrays)
 
 
 def _read_samples(path: Path, keys: list[str]) -> list | None:
@@ -163,11 +166,9 @@ def _read_samples(path: Path, keys: list[str]) -> list | None:
     holds other items."""
     from fact.learn.shards import STR_FIELDS, Sample
 
-    if not path.exists():
+    if not _covers(path, keys):
         return None
     with np.load(path, allow_pickle=False) as z:
-        if z["keys"].tolist() != keys:
-            return None
         out, m = [], 0
         for made in z["made"]:
             if not made:
@@ -180,12 +181,20 @@ def _read_samples(path: Path, keys: list[str]) -> list | None:
     return out
 
 
+def _covers(path: Path, keys: list[str]) -> bool:
+    """Whether a scene's file is there with these items (only its key list read)."""
+    if not path.exists():
+        return False
+    with np.load(path, allow_pickle=False) as z:
+        return z["keys"].tolist() == keys
+
+
 def _scene_run(cfg, k: int, items: list, path: str) -> None:
     """A Ray task: the k-th scene's items (fact.learn.dataset.scene_samples), written to ``path``."""
     from fact.learn.dataset import scene_samples
 
     keys = [it[0] for it in items]
-    if _read_samples(Path(path), keys) is None:
+    if not _covers(Path(path), keys):
         _write_samples(Path(path), keys, scene_samples(cfg, k, items))
 
 
@@ -202,7 +211,7 @@ def ray_scene_samples(address: str, cfg, todo: list, out: Path) -> Iterator[list
     for k, _, items in todo:
         path = work / f"scene_{k:05d}.npz"
         keys = [it[0] for it in items]
-        ref = None if _read_samples(path, keys) is not None else task.remote(cfg_ref, k, items, str(path))
+        ref = None if _covers(path, keys) else task.remote(cfg_ref, k, items, str(path))
         runs.append((k, path, keys, ref))
     for k, path, keys, ref in runs:
         if ref is not None:
