@@ -189,6 +189,16 @@ def edge_instances(
     return q[:, [3, 0, 1, 2]].reshape(-1, 4), (p0 + p1) / 2.0, scales
 
 
+def near_pair(ends: np.ndarray, poses: np.ndarray, pair: tuple[int, int], radius: float, most: int) -> np.ndarray:
+    """Indices, ascending, of the edges (ends: (E,2) scan indices) with an end within ``radius`` (m) of an end of
+    ``pair``, the ``most`` nearest of them."""
+    pos = np.asarray(poses)[:, :3, 3]
+    to_pair = np.linalg.norm(pos[:, None, :] - pos[list(pair)][None], axis=2).min(1)
+    d = to_pair[np.asarray(ends, np.int64).reshape(-1, 2)].min(1)
+    near = np.flatnonzero(d <= radius)
+    return np.sort(near[np.argsort(d[near], kind="stable")[:most]])
+
+
 def covisibility_colours(n_points: int, kept: np.ndarray, covisible: np.ndarray, score: np.ndarray) -> np.ndarray:
     """(n_points,3) colours of a scan by co-visibility score; points dropped or filtered out are grey."""
     out = np.tile(FILTERED_COLOR, (n_points, 1))

@@ -20,7 +20,9 @@ Semantics:
 - listeners are called after every change, with the lock held and from any thread: they must only
   note that a redraw is due (no blocking, no other locks);
 - every action goes to the journal before it returns; reopening replays it (no re-scoring, no
-  registration: the journal holds the results).
+  registration: the journal holds the results; the map solved once at the end, or where an entry's status
+  needs the graph's evidence of its moment), and the edges whose implied transform the whole journal moved
+  are ``affected``.
 """
 
 from __future__ import annotations
@@ -218,12 +220,16 @@ class Review:
         self._undone: list[_Change] = []
         self._seq = 0
         self._replaying = False  # True while the journal is re-applied: nothing is logged or announced
+        # the map and evidence not solved for the edges as they are: solved when next read, or once the journal
+        # is replayed (a sequence's graph takes seconds to solve)
+        self._stale = True
         self._solved: dict[str, np.ndarray] = {}  # _solve's last results, by what they were solved from
-        self._evidence()
         self.last_fix_note = ""  # what the last fix_flagged did, also when it applied nothing
         self.journal = Journal(self.root / JOURNAL_NAME) if self.root is not None else None
         if self.journal is not None:
             self._replay(self.journal.read())
+        if self._stale:
+            self._recompute()
 
     @classmethod
     def open(cls, root: str | Path, predictor: Predictor | None = None) -> Review:
@@ -252,6 +258,8 @@ class Review:
 
     def evidence(self, k: int) -> Evidence:
         """What FACT and the graph say of edge k now (fact.triage.Evidence)."""
+        if self._stale:
+            self._recompute()
         return Evidence(self.states[k].prediction, self.kinematics[k], self.cycles[k], self.map_moves[k])
 
     def priority(self, k: int) -> tuple[float, ...]:
@@ -732,11 +740,15 @@ class Review:
     def _restore(self, states: dict[int, EdgeState]) -> None:
         for k, s in states.items():
             self.states[k] = replace(s, revision=max(s.revision, self.states[k].revision + 1))
-        self._recompute()
+        if self._replaying:
+            self._stale = True
+        else:
+            self._recompute()
         self._notify()
 
     def _recompute(self) -> None:
         """Solve the map from the active edges; mark the edges whose implied transform moved; redo the evidence."""
+        self._stale = False
         old = self.poses
         solved = self._solve() if self._done or self.has_loops else None
         self._evidence(solved)

@@ -23,6 +23,7 @@ from factviz.draw import (
     cylinder_mesh,
     edge_instances,
     legend_html,
+    near_pair,
     scan_colors,
 )
 from factviz.mapclouds import MapClouds
@@ -33,6 +34,8 @@ REVIEWED = {"all": None, "unreviewed": False, "reviewed": True}
 SUSPECTS = {"all edges": False, "suspects only": True}  # suspects: flagged by FACT, kinematics or the loops
 EDGE_RADIUS = {"odometry": 1.0, "loop": 0.7, "rejected": 0.4}  # x the scene's edge scale
 INSPECT_SCALE = 0.12  # thinner edges while a pair is open
+INSPECT_RADIUS_M = 40.0  # ... and only those with an end this near the pair's, the nearest INSPECT_EDGES at most
+INSPECT_EDGES = 300  # (a software-rendering browser draws a few hundred tubes briskly and thousands slowly)
 AXES_RADIUS_M = 0.05
 AXES_UP_TO = 1000  # scans: a longer sequence opens with its sensor poses hidden (thousands of axes draw slowly)
 NO_CHOICE = "(choose an edge)"
@@ -236,6 +239,11 @@ class ClientView:
         states = list(self.review.states)
         self.queue = self.review.queue(**self._filters())
         self.visible_edges = list(self.queue)
+        if self.selected is not None and self.queue:
+            e = states[self.selected].edge
+            ends = np.array([states[k].edge.key for k in self.queue])
+            near = near_pair(ends, poses, (e.target, e.source), INSPECT_RADIUS_M, INSPECT_EDGES)
+            self.visible_edges = [self.queue[i] for i in near]
         ks = self.visible_edges or [0]  # a batch needs one instance: a vanishing one when the filters hide all
         pos = poses[:, :3, 3]
         starts = pos[[states[k].edge.target for k in ks]]

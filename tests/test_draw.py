@@ -19,6 +19,7 @@ from factviz.draw import (
     evidence_values,
     legend_html,
     legend_rows,
+    near_pair,
     probability_bars_html,
     scan_colors,
     value_range,
@@ -221,3 +222,12 @@ def test_a_run_of_scans_is_drawn_in_its_first_scans_frame_and_moves_as_one():
     assert not mc._same(mc._run_state(range(4), bent), mc._run_state(range(4), poses))
     view.colour_dd.value = "height"  # height colours follow the world pose: a rigid move recolours
     assert not mc._same(mc._run_state(range(4), moved), mc._run_state(range(4), poses))
+
+
+def test_near_pair_keeps_the_edges_with_an_end_near_the_pair_the_nearest_first():
+    poses = np.tile(np.eye(4), (10, 1, 1))
+    poses[:, 0, 3] = np.arange(10) * 10.0  # scans 10 m apart on a line
+    ends = np.array([(k, k + 1) for k in range(9)] + [(9, 0)])  # a chain and one loop from the last scan to the first
+    assert near_pair(ends, poses, (4, 5), 15.0, 100).tolist() == [2, 3, 4, 5, 6]  # an end at 30..70 m
+    assert near_pair(ends, poses, (0, 1), 0.0, 100).tolist() == [0, 1, 9]  # an end on the pair itself
+    assert near_pair(ends, poses, (4, 5), 15.0, 3).tolist() == [3, 4, 5]  # the 3 nearest, in the edges' order

@@ -13,7 +13,7 @@ from fact.mapping.degeneracy import translation_constraint
 from fact.predict import summarise
 from fact.sensors import HDL32E
 from factviz.journal import JOURNAL_NAME, Journal
-from factviz.review import Conflict, NoImprovement, Proposal, Review
+from factviz.review import MOVED_M, Conflict, NoImprovement, Proposal, Review, _move
 
 BAD = 3  # index of the odometry edge made wrong
 
@@ -132,10 +132,41 @@ def test_journal_replay_resumes_exactly(tmp_path):
     again = Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
     assert [x.status for x in again.states] == [x.status for x in r.states]
     assert np.array_equal(again.poses, r.poses)
-    assert again.affected == r.affected and again.affected  # the re-scoring they await resumes on open
+    # the re-scoring they await resumes on open: the edges the journal moved as a whole (solved once, at the end)
+    opened = Review(load_scene(tmp_path / "s"), _preds(s))
+    moved = {k for k, e in enumerate(s.edges) if _move(relative(opened.poses[e.target], opened.poses[e.source]),
+                                                       relative(again.poses[e.target], again.poses[e.source])) > MOVED_M}  # fmt: skip
+    assert again.affected == moved and moved and moved <= r.affected
     assert not again.can_redo and again.can_undo
     again.undo()
     assert again.states[6].status == "unreviewed" and again.states[len(r) - 1].status == "unreviewed"
+
+
+def test_a_replayed_journal_solves_the_map_once(tmp_path, monkeypatch):
+    """A sequence's graph takes seconds to solve: reopening a journal of many changes solves it once, at the end,
+    to the map the live session had."""
+    import shutil
+
+    import factviz.review as review
+    from fact.io.scene import load_scene
+
+    save_scene(_scene(), tmp_path / "s")
+    s = load_scene(tmp_path / "s")
+    r = Review(s, _preds(s), root=tmp_path / "s")
+    assert r.has_loops
+    r.apply(_snap(r, BAD, s.gt_relative(s.edges[BAD])))
+    r.accept(2)
+    r.reject(len(r) - 1)
+    r.undo()
+    r.accept(6)
+    shutil.rmtree(tmp_path / "s" / review.CACHE_DIR)  # no solved map on disk to read instead
+    calls = []
+    solve = review.solve_map
+    monkeypatch.setattr(review, "solve_map", lambda *a: calls.append(1) or solve(*a))
+    again = Review(load_scene(tmp_path / "s"), _preds(s), root=tmp_path / "s")
+    assert len(calls) == 1
+    assert np.allclose(again.poses, r.poses, atol=1e-9)
+    assert [x.status for x in again.states] == [x.status for x in r.states]
 
 
 def test_a_cut_last_journal_line_is_set_aside_and_a_bad_middle_line_is_an_error(tmp_path):
