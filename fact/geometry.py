@@ -82,21 +82,31 @@ def from_rotvec_translation(xi: np.ndarray) -> np.ndarray:
     return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), xi[3:])
 
 
-def _left_jacobian(w: np.ndarray) -> np.ndarray:
-    th, W = float(np.linalg.norm(w)), np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    a, b = ((1 - np.cos(th)) / th**2, (th - np.sin(th)) / th**3) if th > 1e-6 else (0.5, 1 / 6)
+def _left_jacobians(w: np.ndarray) -> np.ndarray:
+    """(n,3,3) left Jacobians of SO(3) at (n,3) rotation vectors."""
+    th = np.linalg.norm(w, axis=1)
+    W = np.zeros((len(w), 3, 3))
+    W[:, 0, 1], W[:, 0, 2], W[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    W[:, 1, 0], W[:, 2, 0], W[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = th <= 1e-6
+    t = np.where(small, 1.0, th)
+    a = np.where(small, 0.5, (1 - np.cos(t)) / t**2)[:, None, None]
+    b = np.where(small, 1 / 6, (t - np.sin(t)) / t**3)[:, None, None]
     return np.eye(3) + a * W + b * W @ W
 
 
 def se3_log(T: np.ndarray) -> np.ndarray:
-    """Twist (rotation vector, velocity) of a transform: se3_exp(se3_log(T)) == T."""
-    w = Rotation.from_matrix(T[:3, :3]).as_rotvec()
-    return np.r_[w, np.linalg.solve(_left_jacobian(w), T[:3, 3])]
+    """Twist (rotation vector, velocity) of a transform, or (..., 6) of (..., 4, 4): se3_exp(se3_log(T)) == T."""
+    T = np.asarray(T, np.float64)
+    M = T.reshape(-1, 4, 4)
+    w = Rotation.from_matrix(M[:, :3, :3]).as_rotvec().reshape(-1, 3)
+    v = np.linalg.solve(_left_jacobians(w), M[:, :3, 3:])[..., 0]
+    return np.concatenate([w, v], axis=1).reshape(T.shape[:-2] + (6,))
 
 
 def se3_exp(xi: np.ndarray) -> np.ndarray:
     """Transform of a twist (rotation first): constant body velocity for unit time, a screw motion."""
-    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), _left_jacobian(xi[:3]) @ xi[3:])
+    return make_T(Rotation.from_rotvec(xi[:3]).as_matrix(), _left_jacobians(np.reshape(xi[:3], (1, 3)))[0] @ xi[3:])
 
 
 ROTATION_TOL = 1e-3  # largest |R^T R - I| entry of a pose or transform read from a file (a few printed decimals)

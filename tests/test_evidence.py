@@ -53,6 +53,11 @@ def test_se3_log_inverts_exp():
         T = from_xyz_rpy(*RNG.uniform(-5, 5, 3), *RNG.uniform(-1, 1, 3))
         assert np.allclose(se3_exp(se3_log(T)), T, atol=1e-12)
     assert np.allclose(se3_log(np.eye(4)), 0)
+    Ts = np.stack([from_xyz_rpy(*RNG.uniform(-5, 5, 3), *RNG.uniform(-1, 1, 3)) for _ in range(6)] + [np.eye(4)])
+    logs = se3_log(Ts.reshape(7, 1, 4, 4))  # a batch: each as it is alone
+    assert logs.shape == (7, 1, 6) and np.allclose(logs[:, 0], [se3_log(T) for T in Ts], rtol=0, atol=1e-15)
+    xi = np.r_[0.0, 0.0, np.pi / 2, 1.0, 0.0, 0.0]  # a quarter turn about z moving forward 1: an arc of radius 2/pi
+    assert np.allclose(se3_exp(xi)[:3, 3], [2 / np.pi, 2 / np.pi, 0], atol=1e-12)
 
 
 def test_straight_drive_is_plausible():

@@ -50,7 +50,6 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, fields
-from functools import cached_property
 from itertools import islice
 from typing import Literal
 
@@ -171,10 +170,7 @@ class _Step:
     dt: float
     M: np.ndarray
     measured_speed: float | None = None  # the scene's speeds at the two scans, averaged
-
-    @cached_property
-    def rate(self) -> np.ndarray:
-        return se3_log(self.M) / self.dt
+    rate: np.ndarray | None = None  # se3_log(M) / dt, the twist (set for all steps at once by _timeline)
 
     def oriented(self, M: np.ndarray, e: Edge) -> np.ndarray:
         """A forward motion as the edge's T_target_source (and back: the map is its own inverse)."""
@@ -191,6 +187,10 @@ def _timeline(scene: Scene, edges: Sequence[Edge]) -> tuple[list[_Step], TimeSou
         if e.kind == "odometry" and np.isfinite(dt := t[b] - t[a]) and dt > 0:
             speed = None if v is None else 0.5 * float(v[a] + v[b])
             steps.append(_Step(k, a, 0.5 * (t[a] + t[b]), float(dt), e.T if e.target == a else invert(e.T), speed))
+    if steps:
+        rates = se3_log(np.stack([s.M for s in steps])) / np.array([s.dt for s in steps])[:, None]
+        for s, r in zip(steps, rates):
+            s.rate = r
     if (scale := speed_scale(steps)) != 1.0:
         for s in steps:
             s.measured_speed *= scale
@@ -393,16 +393,23 @@ def cycle_evidence(
 ) -> list[CycleEvidence | None]:
     """Per edge, what the loops' cycles through it say (see loop_cycles); None for an edge on no cycle."""
     cycles = loop_cycles(scene, poses, edges=edges)
-    suspects, through = _suspects(cycles), defaultdict(list)
-    for c in cycles:
-        for k in c.edges:
-            through[k].append(c)
     out: list[CycleEvidence | None] = [None] * len(scene.edges if edges is None else edges)
-    for k, cs in through.items():
-        own = next((c for c in cs if c.loop == k), None)
+    if not cycles:
+        return out
+    suspects, n = _suspects(cycles), len(out)
+    # every (edge, cycle through it) at once: a sequence's thousand loops have millions
+    on = np.concatenate([np.asarray(c.edges, np.int64) for c in cycles])
+    of = np.repeat(np.arange(len(cycles)), [len(c.path) + 1 for c in cycles])
+    through = np.bincount(on, minlength=n)
+    bad = np.bincount(on, weights=np.array([not c.consistent for c in cycles], float)[of], minlength=n)
+    least = np.full(n, np.inf)
+    np.minimum.at(least, on, np.array([c.residual_m for c in cycles])[of])
+    own = {c.loop: c for c in cycles}
+    for k in np.flatnonzero(through).tolist():
+        o = own.get(k)
         out[k] = CycleEvidence(
-            len(cs), sum(not c.consistent for c in cs), min(c.residual_m for c in cs), k in suspects,
-            suspects.get(k, 0), own and own.residual_m, own and own.residual_rad,
+            int(through[k]), int(bad[k]), float(least[k]), k in suspects, suspects.get(k, 0),
+            None if o is None else o.residual_m, None if o is None else o.residual_rad,
         )  # fmt: skip
     return out
 
