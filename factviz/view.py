@@ -235,7 +235,8 @@ class ClientView:
                 "reviewed": REVIEWED[self.reviewed_dd.value], "suspects": SUSPECTS[self.suspects_dd.value]}  # fmt: skip
 
     def _edge_geometry(self, poses: np.ndarray):
-        """Instances (wxyz, position, scale, colour) of the edges through the filters; sets the queue."""
+        """Instances (wxyz, position, scale, colour) of the edges through the filters, while a pair is open those
+        near it; sets the queue."""
         states = list(self.review.states)
         self.queue = self.review.queue(**self._filters())
         self.visible_edges = list(self.queue)

@@ -1,6 +1,7 @@
 """Ray against the local process pool on this machine: a Ray head of 2 CPUs on 127.0.0.1 (the local pool has 2
 workers), the same scene scored and the same dataset built both ways; the results compared, the wall times and
-their ratio written to --json (docs/SCALING.md quotes them).
+their ratio written to --json (docs/SCALING.md quotes them). Each Ray run is timed between two local runs of
+the same work and compared with their mean (the machine's own speed drifts).
 
     .venv/bin/python scripts/bench_cluster.py [--scans 60] [--scenes 4] [--json reports/scaling/cluster.json]
 """
@@ -35,6 +36,10 @@ def timed(f):
     return out, time.perf_counter() - t0
 
 
+def log(what: str, seconds: float) -> None:
+    print(f"{what}: {seconds:.1f} s", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scans", type=int, default=60, help="scans of the scored scene (urban, GICP odometry, loops)")
@@ -49,9 +54,10 @@ def main() -> None:
     })  # fmt: skip
     scene_dir = save_scene(simulate_scene(rec, progress=False), tmp / "scene")
     scene, predictor = load_scene(scene_dir), Predictor()
-    local, t_local = timed(lambda: predict_scene(scene, predictor, progress=False))
     cfg = BuildConfig(n_scenes=a.scenes, scans_per_scene=12, gaps=(1, 2), sensors=("hdl32",), workers=2)
-    _, t_build_local = timed(lambda: build_dataset(cfg, tmp / "local", progress=False))
+    # This machine's own speed drifts by tens of % over minutes: each Ray run sits between two local runs of
+    # the same work and is compared with their mean. One head throughout (a process reads Ray's token once);
+    # it idles during the local runs (about 3 % of a core).
     with local_head(tmp / "ray") as head:
 
         def on_ray(work: str):
@@ -59,10 +65,21 @@ def main() -> None:
                 lambda: predict_scene(scene, predictor, progress=False, inputs=ray_inputs(head, scene_dir, tmp / work))
             )
 
+        local, t_local = timed(lambda: predict_scene(scene, predictor, progress=False))
+        log("predict, local", t_local)
         remote, t_ray = on_ray("edges")  # its workers start (and import fact) on the first tasks
+        log("predict, Ray", t_ray)
         again, t_warm = on_ray("edges-again")  # the same workers, every edge computed again
-        scenes_on = ray_scenes(head)
-        _, t_build_ray = timed(lambda: build_dataset(cfg, tmp / "shards-ray", progress=False, scenes=scenes_on))
+        log("predict, Ray again", t_warm)
+        _, t_local_after = timed(lambda: predict_scene(scene, predictor, progress=False))
+        log("predict, local again", t_local_after)
+        _, t_build_local = timed(lambda: build_dataset(cfg, tmp / "local", progress=False))
+        log("build, local", t_build_local)
+        _, t_build_ray = timed(lambda: build_dataset(cfg, tmp / "shards-ray", progress=False, scenes=ray_scenes(head)))
+        log("build, Ray", t_build_ray)
+        _, t_build_after = timed(lambda: build_dataset(cfg, tmp / "local-after", progress=False))
+        log("build, local again", t_build_after)
+    t_local_mean, t_build_mean = (t_local + t_local_after) / 2, (t_build_local + t_build_after) / 2
 
     def same(a: list, b: list) -> bool:
         return all(
@@ -79,12 +96,13 @@ def main() -> None:
     doc = {
         "machine": "2 cores; Ray head of 2 CPUs on 127.0.0.1; local pool of 2 workers",
         "predict": {"edges": len(scene.edges), "local_s": round(t_local, 1), "ray_s": round(t_ray, 1),
-                    "ray_over_local": round(t_ray / t_local, 3), "ray_warm_s": round(t_warm, 1),
-                    "ray_warm_over_local": round(t_warm / t_local, 3),
+                    "ray_warm_s": round(t_warm, 1), "local_after_s": round(t_local_after, 1),
+                    "ray_over_local": round(t_ray / t_local_mean, 3), "ray_warm_over_local": round(t_warm / t_local_mean, 3),
                     "same_predictions": same(local, remote) and same(local, again)},
         "dataset_build": {"scenes": a.scenes, "scans_per_scene": 12, "samples": sum(len(load_shard(p)["key"])
                           for p in shard_files(tmp / "local")), "local_s": round(t_build_local, 1),
-                          "ray_s": round(t_build_ray, 1), "ray_over_local": round(t_build_ray / t_build_local, 3),
+                          "ray_s": round(t_build_ray, 1), "local_after_s": round(t_build_after, 1),
+                          "ray_over_local": round(t_build_ray / t_build_mean, 3),
                           "same_keys_and_labels": same_items, "features_max_abs_diff": feature_diff},
     }  # fmt: skip
     a.json.parent.mkdir(parents=True, exist_ok=True)
