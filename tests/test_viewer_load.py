@@ -5,20 +5,12 @@ state the server had. The latencies go to tests/artifacts/load_viewer.json (meas
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
-from viewer_harness import CHROMIUM, REPO
+from viewer_harness import CHROMIUM, REPO, script
 
 pytestmark = [pytest.mark.slow, pytest.mark.browser]
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("load_viewer", REPO / "scripts" / "load_viewer.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_four_clients_for_two_minutes(tmp_path):
@@ -30,7 +22,8 @@ def test_four_clients_for_two_minutes(tmp_path):
     scene = cached_scene(REPO / "scenes" / "tiny.yaml", tmp_path / "cache")
     out = REPO / "tests" / "artifacts" / "load_viewer.json"
     out.parent.mkdir(exist_ok=True)
-    _script().main([str(scene), "--duration", "120", "--seed", "1", "--json", str(out), "--log", str(tmp_path / "log")])
+    run = script("load_viewer")
+    run.main([str(scene), "--duration", "120", "--seed", "1", "--json", str(out), "--log", str(tmp_path / "log")])
     result = json.loads(out.read_text())
     assert result["n_errors"] == 0, result["errors"]
     edits = result["actions"]["apply"]["ok"] + result["actions"]["undo"]["ok"] + result["actions"]["redo"]["ok"]

@@ -5,20 +5,12 @@ tests/artifacts/viewer_sequence.json and the table (measured, not asserted: docs
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
-from viewer_harness import CHROMIUM, REPO
+from viewer_harness import CHROMIUM, REPO, script
 
 pytestmark = [pytest.mark.slow, pytest.mark.browser]
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("bench_viewer", REPO / "scripts" / "bench_viewer.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_sequence_benchmark():
@@ -27,7 +19,7 @@ def test_sequence_benchmark():
     pytest.importorskip("playwright.sync_api")
     out = REPO / "tests" / "artifacts" / "viewer_sequence.json"
     out.parent.mkdir(exist_ok=True)
-    bench = _script()
+    bench = script("bench_viewer")
     bench.main(["--scale", "--json", str(out)])
     result = json.loads(out.read_text())
     targets = result["targets"]

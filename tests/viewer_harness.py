@@ -117,6 +117,16 @@ class Server:
         self._log_file.close()
 
 
+def script(name: str) -> Any:
+    """A script of scripts/ (bench_viewer, load_viewer) as a module, for the slow tests that run it."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def launch_chromium(playwright: Any) -> Any:
     """Debian's chromium, headless, software WebGL."""
     return playwright.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
