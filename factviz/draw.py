@@ -122,16 +122,22 @@ def scan_colors(n: int) -> np.ndarray:
     return np.rint(rgb * 255).astype(np.uint8)
 
 
+def voxel_keys(cells: Sequence[np.ndarray]) -> np.ndarray:
+    """One int64 key per row of (n,3) integer voxel cells, the arrays' rows concatenated: equal cells, equal keys.
+    At least one row."""
+    filled = [c for c in cells if len(c)]
+    lo = np.min([c.min(0) for c in filled], axis=0)
+    dims = np.max([c.max(0) for c in filled], axis=0) - lo + 1
+    return np.concatenate([((c[:, 0] - lo[0]) * dims[1] + c[:, 1] - lo[1]) * dims[2] + c[:, 2] - lo[2] for c in cells])
+
+
 def voxel_downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """Indices of one point per occupied voxel (the first in scan order); all points when voxel_m <= 0."""
     pts = np.asarray(points)
     if voxel_m <= 0 or len(pts) == 0:
         return np.arange(len(pts))
-    cells = np.floor(pts[:, :3].astype(np.float64) / voxel_m).astype(np.int64)
-    cells -= cells.min(0)
-    dims = cells.max(0) + 1
-    keys = (cells[:, 0] * dims[1] + cells[:, 1]) * dims[2] + cells[:, 2]
-    _, first = np.unique(keys, return_index=True)
+    _, first = np.unique(voxel_keys([np.floor(pts[:, :3].astype(np.float64) / voxel_m).astype(np.int64)]),
+                         return_index=True)  # fmt: skip
     return np.sort(first)
 
 

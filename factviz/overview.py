@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.io.scene import Scan
-from factviz.draw import voxel_downsample
+from factviz.draw import voxel_downsample, voxel_keys
 from factviz.review import CACHE_DIR
 
 OVERVIEW_VOXEL_M = 0.4
@@ -106,9 +106,7 @@ def share_voxels(overview: Overview, poses: np.ndarray, voxel_m: float | None = 
         return overview
     cells = [np.floor((p.astype(np.float64) @ T[:3, :3].T + T[:3, 3]) / voxel_m).astype(np.int64)
              for p, T in zip(overview.points, poses)]  # fmt: skip
-    lo = np.min([c.min(0) for c in cells if len(c)], axis=0)
-    dims = np.max([c.max(0) for c in cells if len(c)], axis=0) - lo + 1
-    keys = np.concatenate([((c[:, 0] - lo[0]) * dims[1] + c[:, 1] - lo[1]) * dims[2] + c[:, 2] - lo[2] for c in cells])
+    keys = voxel_keys(cells)
     keep = np.zeros(len(keys), bool)
     keep[np.unique(keys, return_index=True)[1]] = True  # the first point, i.e. the earliest scan, of each voxel
     bounds = np.cumsum([0] + [len(p) for p in overview.points])
