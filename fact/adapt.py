@@ -37,8 +37,9 @@ from fact.eval.calibration import expected_calibration_error, fit_recalibration
 from fact.geometry import N_CLASSES, pcr_class
 from fact.io.scene import Edge, Scene
 from fact.learn.metrics import class_figures
+from fact.learn.modelfile import resolve_weights
 from fact.learn.shards import Sample, ShardMeta, ShardWriter
-from fact.learn.weights import LoadedModel, load_model, resolve_weights, write_with
+from fact.learn.weights import LoadedModel, load_model, write_with
 from fact.mapping.injected import errors_around, scan_returns
 from fact.predict import Predictor, parallel_edge_features
 

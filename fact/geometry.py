@@ -34,9 +34,17 @@ def make_T(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarr
 
 
 def invert(T: np.ndarray) -> np.ndarray:
-    """Inverse of a rigid transform, exact in structure (R^T, -R^T t)."""
-    R, t = T[:3, :3], T[:3, 3]
-    return make_T(R.T, -R.T @ t)
+    """Inverse of a rigid transform, or of each of (..., 4, 4), exact in structure (R^T, -R^T t)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.ndim == 2:
+        R, t = T[:3, :3], T[:3, 3]
+        return make_T(R.T, -R.T @ t)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros(T.shape)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -(Rt @ T[..., :3, 3:])[..., 0]
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -46,7 +54,7 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 
 def relative(T_w_i: np.ndarray, T_w_j: np.ndarray) -> np.ndarray:
-    """T_i_j from two poses in the same world frame."""
+    """T_i_j from two poses in the same world frame (or from two (..., 4, 4) stacks of them)."""
     return invert(T_w_i) @ T_w_j
 
 
@@ -64,8 +72,15 @@ def to_xyz_rpy(T: np.ndarray) -> tuple[float, float, float, float, float, float]
 
 
 def from_quat(t: np.ndarray, q_xyzw: np.ndarray) -> np.ndarray:
-    """Transform from a translation and a unit quaternion (x, y, z, w)."""
-    return make_T(Rotation.from_quat(q_xyzw).as_matrix(), t)
+    """Transform from a translation and a unit quaternion (x, y, z, w); (n, 4, 4) from (n, 3) and (n, 4)."""
+    q = np.asarray(q_xyzw, dtype=np.float64)
+    if q.ndim == 1:
+        return make_T(Rotation.from_quat(q).as_matrix(), t)
+    out = np.zeros((len(q), 4, 4))
+    out[:, :3, :3] = Rotation.from_quat(q).as_matrix().reshape(-1, 3, 3)
+    out[:, :3, 3] = t
+    out[:, 3, 3] = 1.0
+    return out
 
 
 def to_quat(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -112,32 +127,48 @@ def se3_exp(xi: np.ndarray) -> np.ndarray:
 ROTATION_TOL = 1e-3  # largest |R^T R - I| entry of a pose or transform read from a file (a few printed decimals)
 
 
-def rotation_deviation(R: np.ndarray) -> float:
-    """How far a 3x3 matrix is from a rotation: the largest entry of |R^T R - I|, inf for a reflection."""
-    if np.linalg.det(R) <= 0:
-        return float("inf")
-    return float(np.abs(R.T @ R - np.eye(3)).max())
+def rotation_deviation(R: np.ndarray) -> float | np.ndarray:
+    """How far a 3x3 matrix is from a rotation: the largest entry of |R^T R - I|, inf for a reflection; one per
+    matrix of (..., 3, 3)."""
+    R = np.asarray(R, dtype=np.float64)
+    dev = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-2, -1))
+    dev = np.where(np.linalg.det(R) <= 0, np.inf, dev)
+    return float(dev) if dev.ndim == 0 else dev
 
 
 def nearest_rigid(T: np.ndarray) -> np.ndarray:
     """T with its 3x3 block replaced by the nearest rotation (SVD) so that inverting by transpose is exact;
-    T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly).
+    T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly). Also
+    each of (..., 4, 4).
 
-    ValueError when the block is further than ROTATION_TOL from a rotation, or a reflection.
+    ValueError when a block is further than ROTATION_TOL from a rotation, or a reflection.
     """
     out = np.array(T, dtype=np.float64)
-    dev = rotation_deviation(out[:3, :3])
-    if dev > ROTATION_TOL:
-        raise ValueError(f"the 3x3 block is not a rotation (|R^T R - I| up to {dev:.2g}, or a reflection)")
-    if dev > 1e-9:
-        U, _, Vt = np.linalg.svd(out[:3, :3])
-        out[:3, :3] = U @ Vt
+    dev = np.asarray(rotation_deviation(out[..., :3, :3]))
+    if (dev > ROTATION_TOL).any():
+        raise ValueError(f"the 3x3 block is not a rotation (|R^T R - I| up to {dev.max():.2g}, or a reflection)")
+    fix = dev > 1e-9
+    if fix.any():
+        U, _, Vt = np.linalg.svd(out[..., :3, :3][fix])
+        out[..., :3, :3][fix] = U @ Vt
     return out
 
 
-def rotation_angle(T: np.ndarray) -> float:
-    """Rotation angle of a transform in radians."""
-    return float(np.linalg.norm(Rotation.from_matrix(T[:3, :3]).as_rotvec()))
+def rotation_angle(T: np.ndarray) -> float | np.ndarray:
+    """Rotation angle of a transform in radians, in [0, pi]; one per transform of (..., 4, 4). From the rotation's
+    cosine (its trace) and sine (its skew part) together: accurate near 0 and near pi alike."""
+    R = np.asarray(T, dtype=np.float64)[..., :3, :3]
+    c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+    skew = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    angle = np.arctan2(0.5 * np.linalg.norm(skew, axis=-1), c)
+    return float(angle) if angle.ndim == 0 else angle
+
+
+def pose_distance(A: np.ndarray, B: np.ndarray) -> float | np.ndarray:
+    """Translation difference plus 10 m times the rotation angle between two transforms (metres); one per pair
+    of two (..., 4, 4) stacks."""
+    D = invert(A) @ B
+    return np.linalg.norm(D[..., :3, 3], axis=-1) + 10.0 * rotation_angle(D)
 
 
 def epsilon(points: np.ndarray, T_true: np.ndarray, T_est: np.ndarray) -> float:

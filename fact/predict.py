@@ -1,68 +1,41 @@
-"""Scoring edges with a trained model: one pair (the viewer's API) or a whole scene (`fact predict`)."""
+"""Scoring edges with a trained model: one pair (the viewer's API) or a whole scene (`fact predict`).
+
+torch and the feature code load on first use (Predictor.loaded, the functions that extract): the viewer opens a
+scene and draws it without them, seconds sooner.
+"""
 
 from __future__ import annotations
 
 import hashlib
-import json
-import math
 import multiprocessing as mp
 import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass, replace
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from fact.children import die_with_parent
-from fact.errors import INSUFFICIENT, FactError, InsufficientOverlap
-from fact.features.pair import PairFeatures, extract_pair_features
-from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M, CLASS_EPS_M, SYNTHETIC_LEVELS, pcr_class
+from fact.errors import FactError, InsufficientOverlap
 from fact.io.scene import Edge, Scene
-from fact.learn.infer import class_probabilities
-from fact.learn.weights import LoadedModel, load_model
-from fact.mapping.degeneracy import scan_constraint
+from fact.learn.modelfile import model_id, weights_file
 from fact.sensors import SensorModel
+from fact.verdicts import EdgePrediction, Scored, Unscorable, summarise
+
+if TYPE_CHECKING:
+    from fact.features.pair import PairFeatures
+    from fact.learn.weights import LoadedModel
 
 
-@dataclass
-class EdgePrediction:
-    """A model's verdict on one edge."""
+def _torch_threads(n: int) -> None:
+    import torch
 
-    target: int
-    source: int
-    kind: str
-    probabilities: list[float]
-    predicted_class: int
-    expected_error_m: float
-    entropy: float
-    # m that GICP re-registration from this T moves it (fact.mapping.evidence.registration_drift): evidence of
-    # the registration, measured by `fact predict` on the scene's own edges; None where not measured
-    drift_m: float | None = None
-
-    @property
-    def p_bad(self) -> float:
-        """Probability that epsilon >= 0.25 m (classes BAD_CLASS and up)."""
-        return float(sum(self.probabilities[BAD_CLASS:]))
-
-    @property
-    def error_text(self) -> str:
-        """The expected error for a person to read: "0.5 m or more" in the open class, whose midpoint is no
-        measurement of how far off the edge is."""
-        if self.predicted_class >= len(CLASS_BOUNDS_M):
-            return f"{CLASS_BOUNDS_M[-1]:g} m or more"
-        return f"{self.expected_error_m:.3f} m"
-
-
-def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePrediction:
-    """EdgePrediction from class probabilities."""
-    p = np.asarray(probs, np.float64)
-    ent = float(-(p * np.log(np.clip(p, 1e-12, None))).sum())
-    exp = float(p @ np.asarray(CLASS_EPS_M[: len(p)])) if len(p) == len(CLASS_EPS_M) else float("nan")
-    return EdgePrediction(target, source, kind, [float(x) for x in p], int(p.argmax()), exp, ent)
+    torch.set_num_threads(n)
 
 
 # A pair is judged only where FPS draws each co-visible point at most this many times: fewer co-visible points
@@ -70,38 +43,61 @@ def summarise(probs: np.ndarray, target: int, source: int, kind: str) -> EdgePre
 COVISIBLE_REPEATS = 2
 
 
-@dataclass
-class Unscorable:
-    """An edge FACT cannot judge (fact.errors.InsufficientOverlap), and why: no class is guessed for it."""
-
-    target: int
-    source: int
-    kind: str
-    reason: str
-
-    @classmethod
-    def of(cls, edge: Edge, reason: str) -> Unscorable:
-        return cls(edge.target, edge.source, edge.kind, reason)
-
-
 class Predictor:
     """A loaded model that scores pairs; keep one and call it after every edit (no reload).
 
     ``threads`` sets torch's intra-op threads (default 1: one forward takes ~0.2 s; with 2 threads next to
     busy feature workers torch's spinning threads made it ~20x slower here). None leaves torch's setting.
+    A model named by path or name is found at once and loaded on first use; ``task`` (e.g. "pcr") is then
+    checked (FactError on a model of another task).
     """
 
-    def __init__(self, model: str | Path | LoadedModel = "pcr", *, threads: int | None = 1, seed: int = 0):
-        self.loaded = model if isinstance(model, LoadedModel) else load_model(model)
-        self.name = str(model) if not isinstance(model, LoadedModel) else self.loaded.meta.get("name", "model")
-        self.seed = seed
-        if threads:
-            torch.set_num_threads(threads)
+    def __init__(self, model: str | Path | LoadedModel = "pcr", *, threads: int | None = 1, seed: int = 0,
+                 task: str | None = None):  # fmt: skip
+        self.seed, self.threads, self.task = seed, threads, task
+        self._lock = threading.Lock()
+        if isinstance(model, (str, Path)):  # the file is found now, loaded (torch) on first use
+            self.path: Path | None = weights_file(model)
+            self.name, self._loaded = str(model), None
+            self._model_id = model_id(self.path.read_bytes())
+        else:
+            self.path, self.name, self._loaded = None, model.meta.get("name", "model"), model
+            self._model_id = model.model_id
+            if threads:
+                _torch_threads(threads)
+
+    def __getstate__(self) -> dict:  # a Ray task's copy (fact.cluster): loaded, without the lock
+        return {**self.__dict__, "_loaded": self.loaded, "_lock": None}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state, _lock=threading.Lock())
+
+    @property
+    def loaded(self) -> LoadedModel:
+        """The network and its metadata (fact.learn.weights.load_model), loaded on the first call."""
+        if self._loaded is not None:  # no lock once loaded (forked workers copy it as it is)
+            return self._loaded
+        with self._lock:
+            if self._loaded is None:
+                from fact.learn.weights import load_model
+
+                self._loaded = load_model(self.path, task=self.task)
+                if self.threads:
+                    _torch_threads(self.threads)
+            return self._loaded
+
+    def ready(self) -> Predictor:
+        """Load the model and import the feature code now: before forking workers (they inherit both), or in
+        the background of a viewer that opened without them."""
+        import fact.features.pair  # noqa: F401
+
+        _ = self.loaded
+        return self
 
     @property
     def model_id(self) -> str:
         """Hash of the weights file: tells predictions of two versions of one model name apart."""
-        return self.loaded.model_id
+        return self._model_id
 
     @property
     def n_points(self) -> int:
@@ -118,12 +114,16 @@ class Predictor:
 
     def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
         """The pair's network input and diagnostics."""
+        from fact.features.pair import extract_pair_features
+
         return extract_pair_features(target_pts, source_pts, T, sensor, seed=self.seed, workers=workers,
                                      **self.feature_options)  # fmt: skip
 
     def probabilities(self, coords: np.ndarray, features: np.ndarray) -> np.ndarray:
         """(n, n_classes) class probabilities of network inputs, coords (n, 2m, 3) and features (n, 2m, 8)
         (fact.learn.infer.class_probabilities)."""
+        from fact.learn.infer import class_probabilities
+
         return class_probabilities(self.loaded, coords, features, self.seed)
 
     def pair_probabilities(self, feats: list[PairFeatures]) -> np.ndarray:
@@ -142,14 +142,13 @@ class Predictor:
         return summarise(probs, edge.target, edge.source, edge.kind)
 
 
-PREDICTIONS_FORMAT = 2  # of predictions.json: 2 has each edge's registration drift (drift_m)
 _JOB: dict = {}
 
 
 def features_or_reason(scene: Scene, e: Edge, predictor: Predictor) -> PairFeatures | str | None:
     """An edge's features (one thread), or why it has insufficient overlap, or None where it cannot be scored
     otherwise."""
-    torch.set_num_threads(1)
+    _torch_threads(1)
     try:
         return predictor.features(scene.scans[e.target].points, scene.scans[e.source].points, e.T, scene.sensor,
                                   workers=1)  # fmt: skip
@@ -174,6 +173,8 @@ def edge_inputs(scene: Scene, e: Edge, predictor: Predictor) -> tuple[PairFeatur
 
 
 def _features_job(k: int) -> PairFeatures | None:
+    from fact.features.pair import PairFeatures
+
     f = features_or_reason(_JOB["scene"], _JOB["edges"][k], _JOB["predictor"])
     return f if isinstance(f, PairFeatures) else None
 
@@ -182,14 +183,13 @@ def _edge_job(k: int) -> tuple[PairFeatures | str | None, float | None]:
     return edge_inputs(_JOB["scene"], _JOB["edges"][k], _JOB["predictor"])
 
 
-Scored = EdgePrediction | Unscorable | None  # an edge's verdict: a prediction, insufficient overlap, or not scored
-
-
 def predict_scene(scene: Scene, predictor: Predictor, *, edges: list[Edge] | None = None, workers: int | None = None,
                   progress: bool = True, batch: int = 8, callback=None, inputs=None) -> list[Scored]:  # fmt: skip
     """Score edges (default all) of a scene, features and registration drift in parallel over the cores, or by
     ``inputs(scene, predictor, edges)``, an iterator of each edge's edge_inputs in order (fact.cluster.ray_inputs:
     Ray tasks); Unscorable where the pair has insufficient overlap, None where it cannot be scored otherwise."""
+    from fact.features.pair import PairFeatures
+
     edges = scene.edges if edges is None else edges
     workers = workers or min(2, os.cpu_count() or 1)
     out: list[Scored] = [None] * len(edges)
@@ -255,7 +255,7 @@ def stop_feature_workers() -> None:
 def parallel_edge_features(scene: Scene, predictor: Predictor, edges: list[Edge], workers: int, job=_features_job):
     """Each edge's PairFeatures (None where unscorable), in order, extracted by forked workers (or what ``job``
     of an edge index returns)."""
-    _JOB.update(scene=scene, edges=edges, predictor=predictor)
+    _JOB.update(scene=scene, edges=edges, predictor=predictor.ready())
     # Unlike multiprocessing.Pool, which waits forever for a worker that died, the executor raises.
     ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=die_with_parent,
                              initargs=(os.getpid(),))  # fmt: skip
@@ -327,66 +327,3 @@ def predict_inputs(
             e = scene.edges[k]
             out[k] = summarise(p, e.target, e.source, e.kind)
     return out
-
-
-def predictions_json(
-    model_name: str,
-    preds: list[Scored],
-    scene: Scene | None = None,
-    task: str = "pcr",
-    model_id: str = "",
-) -> dict:
-    """The predictions.json document; with the scene, each edge also gets how well its target scan constrains
-    translation (constraint_share, weak_axis, weakly_constrained), and with ground truth its true epsilon
-    (and PCR class).
-
-    A ``synthetic`` model's ten classes are CorAl levels, not epsilon intervals: the document then names the
-    levels (theta rad, e_d m) instead of class bounds and has no expected error or true class.
-    """
-    rows = []
-    for k, p in enumerate(preds):
-        if isinstance(p, Unscorable):
-            rows.append(
-                {"target": p.target, "source": p.source, "kind": p.kind, "error": INSUFFICIENT, "reason": p.reason}
-            )
-            continue
-        if p is None:
-            e = scene.edges[k] if scene is not None else None
-            rows.append({"target": e.target if e else None, "source": e.source if e else None, "error": "unscored"})
-            continue
-        row = asdict(p)
-        if task != "pcr" or not math.isfinite(row["expected_error_m"]):
-            row["expected_error_m"] = None
-        if scene is not None:  # what the target scan's geometry cannot confirm (fact.mapping.degeneracy)
-            c = scan_constraint(scene, p.target)
-            row.update(constraint_share=c.share, weak_axis=list(c.axis), weakly_constrained=c.weak)
-        if scene is not None and scene.gt_poses is not None:
-            eps = scene.true_epsilon(scene.edges[k])
-            row["true_epsilon_m"] = eps
-            if task == "pcr":
-                row["true_class"] = int(pcr_class(eps))
-        rows.append(row)
-    head = (
-        {"class_bounds_m": list(CLASS_BOUNDS_M)} if task == "pcr" else {"levels": [list(x) for x in SYNTHETIC_LEVELS]}
-    )
-    return {"model": model_name, "model_id": model_id, "format": PREDICTIONS_FORMAT, "task": task, **head,
-            "edges": rows}  # fmt: skip
-
-
-def predictions_stamp(path: str | Path) -> tuple[str, int] | None:
-    """The model_id and format a predictions file was made with ("" and 1 for files older than the fields; None:
-    unreadable)."""
-    try:
-        doc = json.loads(Path(path).read_text())
-        return (str(doc.get("model_id", "")), int(doc.get("format", 1))) if isinstance(doc, dict) else None
-    except (OSError, ValueError, TypeError, OverflowError, RecursionError):
-        return None
-
-
-def write_predictions(path: str | Path, doc: dict) -> Path:
-    """Write predictions JSON atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
-    return path

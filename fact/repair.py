@@ -25,12 +25,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import BAD_CLASS
+from fact.geometry import BAD_CLASS, pose_distance
 from fact.io.scene import Edge, Scene
-from fact.mapping.candidates import Candidate, pose_distance, refine_holding_axis, refine_hypotheses
+from fact.mapping.candidates import Candidate, refine_holding_axis, refine_hypotheses
 from fact.mapping.degeneracy import scan_constraint
 from fact.mapping.registration import crop_range
-from fact.predict import EdgePrediction, Predictor, summarise
+from fact.predict import Predictor
+from fact.verdicts import EdgePrediction, summarise
 
 IMPROVE_RELATIVE = 0.1
 IMPROVE_ABS_M = 0.01

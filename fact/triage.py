@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from fact.geometry import BAD_CLASS, CLASS_BOUNDS_M
 from fact.mapping.evidence import CycleEvidence, KinematicEvidence
-from fact.predict import EdgePrediction
+from fact.verdicts import EdgePrediction
 
 MAX_TIED = 3
 DRIFT_M = CLASS_BOUNDS_M[BAD_CLASS - 1]  # 0.25 m

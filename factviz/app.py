@@ -26,6 +26,7 @@ from factviz.review import Review, flagged
 
 START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
 PREDICT_CHUNK = 8  # edges scored between writes of predictions.json: a stopped server resumes from the last
+MODEL_WARMUP_S = 30.0  # after the first tab's map is sent, the model loads (factviz opens and draws without it)
 
 
 class Closing(Exception):
@@ -65,7 +66,10 @@ class ViewerApp:
         port: int = 8080,
         overview: Overview | None = None,
         points: int = BROWSER_POINTS,
+        server=None,
     ):
+        """``server``: a viser server already listening (serve() starts it before the scene is read: the browser
+        loads its page meanwhile); else one is started on host:port."""
         import viser
 
         from factviz.view import ClientView
@@ -100,7 +104,9 @@ class ViewerApp:
         self.started = time.strftime("%Y-%m-%dT%H:%M:%S")  # this server's start: part of every tab's id
         self._closing = threading.Event()
         self._jobs: list[threading.Thread] = []
-        self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
+        self._model_job: threading.Thread | None = None  # load_model's
+        self._model_lock = threading.Lock()
+        self.server = server or viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
         self._light_scene()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -254,6 +260,29 @@ class ViewerApp:
         self.record("client_map_sent", time.perf_counter() - t)
         if len(self.timings["client_map_sent"]) == 1:
             self.record("startup_to_map_sent", time.perf_counter() - START)
+            self.spawn(lambda: self._closing.wait(MODEL_WARMUP_S) or self.load_model(), name="factviz-warmup")
+
+    def load_model(self) -> None:
+        """Load the model in the background, once: at the first select, or MODEL_WARMUP_S after the first tab
+        has its map (torch takes seconds of the CPU that the browser drawing it needs); scoring that comes
+        sooner loads it itself."""
+        with self._model_lock:
+            if self._model_job is None:
+                self._model_job = self.spawn(self._load_model, name="factviz-model")
+
+    def _load_model(self) -> None:
+        """predictor.ready(); a model of the wrong task is said in every tab and on the log, and each scoring
+        action says it again."""
+        if (predictor := self.review.predictor) is None:
+            return
+        t = time.perf_counter()
+        try:
+            predictor.ready()
+        except FactError as exc:
+            log(f"model not loaded: {exc}")
+            self.notify("Model not loaded", f"{exc}; the scene can be viewed, not scored", color="red")
+            return
+        self.record("model_loaded", time.perf_counter() - t)
 
     def _disconnect(self, client) -> None:
         with self._views_lock:
@@ -313,28 +342,55 @@ def free_port(host: str, port: int) -> int:
         return s.getsockname()[1]
 
 
+class Opening:
+    """The server, listening while the scene is read: each tab that connects is told so, until ``done()``."""
+
+    def __init__(self, host: str, port: int, name: str):
+        import viser
+
+        self.server = viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
+        self.name, self._notes, self._done, self._lock = name, [], False, threading.Lock()
+        self.server.on_client_connect(self._note)
+
+    def _note(self, client) -> None:
+        with self._lock:
+            if not self._done:
+                self._notes.append(client.gui.add_markdown(f"factviz · opening `{self.name}` ..."))
+
+    def done(self) -> None:
+        """No more notes; those shown removed (the viewer's GUI follows)."""
+        with self._lock:
+            self._done = True
+        for note in self._notes:
+            note.remove()
+
+
 def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port: int = 8080,
           block: bool = True, points: int = BROWSER_POINTS) -> ViewerApp:  # fmt: skip
     """Open a scene folder in the viewer and serve it (until Ctrl-C or SIGTERM when ``block``): one server per
-    scene (factviz.lock), on exactly the port asked for (0: a free one, printed)."""
+    scene (factviz.lock), on exactly the port asked for (0: a free one, printed). The server listens while the
+    scene is read."""
     t = time.perf_counter()
-    predictor = Predictor(model, threads=1)  # one torch thread: 2 cores thrash with 2
-    if predictor.loaded.meta.get("task") != "pcr":
-        raise FactError(f"model {model!r} is a {predictor.loaded.meta.get('task')} model; the viewer needs a pcr one")
+    predictor = Predictor(model, threads=1, task="pcr")  # one torch thread: 2 cores thrash with 2; loads later
     if not (Path(root) / "scene.yaml").is_file():
         raise FactError("not a scene folder (no scene.yaml)", root)
     lock = SceneLock(root)
+    opening = None
     try:
         port = free_port(host, port)
+        opening = Opening(host, port, Path(root).resolve().name)
+        if opening.server.get_port() != port:  # taken between the check and the start
+            raise FactError(f"port {port} on {host} was taken while starting; choose another with --port")
+        log(f"listening on {host}:{port}, opening the scene")
         review = Review.open(root, predictor)
-        app = ViewerApp(review, host=host, port=port, points=points)
+        opening.done()
+        app = ViewerApp(review, host=host, port=port, points=points, server=opening.server)
     except BaseException:
+        if opening is not None:
+            opening.server.stop()
         lock.release()
         raise
     app.lock = lock
-    if app.server.get_port() != port:  # taken between the check and the start
-        app.close()
-        raise FactError(f"port {port} on {host} was taken while starting; choose another with --port")
     lock.describe(app.url)
     n_bad = sum(1 for s in review.states if flagged(s.prediction))
     log(f"{review.scene.name}: {len(review.scene)} scans, {len(review)} edges, {len(review.unscored)} unscored, "

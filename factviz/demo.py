@@ -14,15 +14,9 @@ def prepare_demo(cache: str | Path | None = None, model: str = "pcr", score: boo
     ``score`` False they are only removed: the viewer scores the scene in the background as it opens.
     """
     from fact.io.scene import load_scene
-    from fact.predict import (
-        PREDICTIONS_FORMAT,
-        Predictor,
-        predict_scene,
-        predictions_json,
-        predictions_stamp,
-        write_predictions,
-    )
+    from fact.predict import Predictor, predict_scene
     from fact.sim.cache import cached_scene
+    from fact.verdicts import PREDICTIONS_FORMAT, predictions_json, predictions_stamp, write_predictions
 
     root = cached_scene(DEMO_RECIPE, cache)
     predictor = Predictor(model)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -50,7 +51,8 @@ def _cache_path(root: Path, voxel_m: float) -> Path:
 
 def _fingerprint(root: Path, n: int) -> np.ndarray:
     """Sizes and modification times of the scan files (a changed scan invalidates the cache)."""
-    stats = [os.stat(root / "scans" / f"{i:06d}.bin") for i in range(n)]
+    scans = os.path.join(root, "scans")
+    stats = [os.stat(os.path.join(scans, f"{i:06d}.bin")) for i in range(n)]
     return np.array([(s.st_size, s.st_mtime_ns) for s in stats], np.int64).reshape(-1, 2)
 
 
@@ -77,9 +79,9 @@ def load_overview(root: str | Path | None, scans: Sequence[Scan], voxel_m: float
         return build_overview(scans, voxel_m)
     if path.is_file():
         try:
-            with np.load(path) as z:
-                if np.array_equal(z["fingerprint"], fp):
-                    return Overview(np.split(z["points"], z["offsets"][1:-1]), voxel_m)
+            points, extra = _load(path)
+            if np.array_equal(extra["fingerprint"], fp):
+                return Overview(points, voxel_m)
         except (OSError, ValueError, KeyError):
             pass  # unreadable cache: rebuild it
     ov = build_overview(scans, voxel_m)
@@ -91,12 +93,26 @@ def load_overview(root: str | Path | None, scans: Sequence[Scan], voxel_m: float
 
 
 def _save(path: Path, points: list[np.ndarray], **extra) -> None:
-    """Per-scan points (and extra arrays) written atomically."""
+    """Per-scan points (and extra arrays) written atomically: the points in a .npy of their own beside ``path``
+    (read memory-mapped: a sequence's fine scans are hundreds of MB, of which a view reads the scans near it),
+    ``path`` (npz) their offsets, the extras and the .npy's name, replaced last."""
     path.parent.mkdir(exist_ok=True)
+    data = path.with_name(f"{path.stem}.{os.getpid()}-{time.time_ns()}.npy")
+    np.save(data, np.concatenate(points) if points else np.zeros((0, 3), np.float32))
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, points=np.concatenate(points) if points else np.zeros((0, 3), np.float32),
-             offsets=np.r_[0, np.cumsum([len(p) for p in points])], **extra)  # fmt: skip
+    np.savez(tmp, offsets=np.r_[0, np.cumsum([len(p) for p in points])], points_file=np.array(data.name), **extra)
     os.replace(tmp, path)
+    for old in path.parent.glob(f"{path.stem}.*.npy"):  # earlier points (a process reading them keeps its map)
+        if old != data:
+            old.unlink(missing_ok=True)
+
+
+def _load(path: Path) -> tuple[list[np.ndarray], dict[str, np.ndarray]]:
+    """What _save wrote: the per-scan points (views of the memory-mapped .npy) and the extras."""
+    with np.load(path) as z:
+        extra = {k: z[k] for k in z.files}
+    points = np.load(path.parent / str(extra.pop("points_file")), mmap_mode="r")
+    return np.split(points, extra.pop("offsets")[1:-1]), extra
 
 
 def share_voxels(overview: Overview, poses: np.ndarray, voxel_m: float | None = None) -> Overview:
@@ -152,13 +168,13 @@ def load_map_level(root: str | Path | None, fine: Overview, poses: np.ndarray, b
     path = root / CACHE_DIR / f"map_{h.hexdigest()[:16]}.npz"
     if path.is_file():
         try:
-            with np.load(path) as z:
-                return Overview(np.split(z["points"], z["offsets"][1:-1]), float(z["voxel_m"]))
+            points, extra = _load(path)
+            return Overview(points, float(extra["voxel_m"]))
         except (OSError, ValueError, KeyError):
             pass  # unreadable: build it again
     level = map_level(fine, poses, budget)
     try:
-        for old in path.parent.glob("map_*.npz"):  # the level of other poses: not needed again
+        for old in path.parent.glob("map_*.np[yz]"):  # the level of other poses: not needed again
             old.unlink(missing_ok=True)
         _save(path, level.points, voxel_m=level.voxel_m)
     except OSError:

@@ -14,7 +14,7 @@ import numpy as np
 
 from fact.errors import INSUFFICIENT, FactError
 from fact.geometry import from_xyz_rpy, pcr_class, to_xyz_rpy
-from fact.predict import EdgePrediction
+from fact.verdicts import EdgePrediction
 from factviz.draw import (
     EVIDENCE,
     FILTERED_COLOR,

@@ -40,11 +40,12 @@ from typing import Literal
 import numpy as np
 
 from fact.errors import INSUFFICIENT, FactError, FactWarning, InsufficientOverlap
-from fact.geometry import BAD_CLASS, N_CLASSES, invert, relative, rotation_angle
+from fact.geometry import BAD_CLASS, N_CLASSES, pose_distance, relative
 from fact.io.scene import Edge, Scene, load_scene
 from fact.mapping.degeneracy import Constraint, scan_constraint
-from fact.predict import PREDICTIONS_FORMAT, EdgePrediction, Predictor, Scored, Unscorable, summarise
+from fact.predict import Predictor
 from fact.triage import Evidence, flags, pair_flags, priority
+from fact.verdicts import PREDICTIONS_FORMAT, EdgePrediction, Scored, Unscorable, summarise
 from factviz.journal import JOURNAL_NAME, Entry, Journal, finite, matrix
 
 CACHE_DIR = ".factviz_cache"  # in a scene folder: what the viewer computes once (solved map, overview, map level)
@@ -137,12 +138,6 @@ class _Change:
     after: dict[int, EdgeState] = field(default_factory=dict)
 
 
-def _move(A: np.ndarray, B: np.ndarray) -> float:
-    """How far B is from A: translation + 10 m x angle (m)."""
-    D = invert(A) @ B
-    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D))
-
-
 def _verdict(p: Scored) -> tuple[EdgePrediction | None, str]:
     """(prediction, why unscorable) of a verdict."""
     return (None, p.reason) if isinstance(p, Unscorable) else (p, "")
@@ -213,7 +208,9 @@ class Review:
         self.index = {s.edge.key: k for k, s in enumerate(self.states)}
         self.poses = np.array(scene.poses, dtype=np.float64)
         self.affected: set[int] = set()
-        self.moved: dict[int, float] = {}  # of each affected edge: how far (m, _move) its implied transform moved
+        self.moved: dict[
+            int, float
+        ] = {}  # of each affected edge: how far (m, pose_distance) its implied transform moved
         self.lock = threading.RLock()
         self.listeners: list[Callable[[Review], None]] = []
         self._done: list[_Change] = []
@@ -677,7 +674,7 @@ class Review:
         """Scores of the scene's measurements of edges ``indices`` (default all); an edge the expert changed keeps
         its own score. Writes predictions.json (edges not scored yet are "unscored" there: the next open scores
         them)."""
-        from fact.predict import predictions_json, write_predictions
+        from fact.verdicts import predictions_json, write_predictions
 
         with self.lock:
             for k, p in zip(range(len(self.states)) if indices is None else indices, preds, strict=True):
@@ -754,12 +751,12 @@ class Review:
         self._evidence(solved)
         new = np.array(self.scene.poses, dtype=np.float64) if not self._done else solved
         self.poses = new
-        for k, s in enumerate(self.states):
-            e = s.edge
-            move = _move(relative(old[e.target], old[e.source]), relative(new[e.target], new[e.source]))
+        ends = np.array([(s.edge.target, s.edge.source) for s in self.states], dtype=np.int64).reshape(-1, 2)
+        moves = pose_distance(relative(old[ends[:, 0]], old[ends[:, 1]]), relative(new[ends[:, 0]], new[ends[:, 1]]))
+        for k, (s, move) in enumerate(zip(self.states, moves)):
             if move > MOVED_M:
                 self.affected.add(k)
-                self.moved[k] = self.moved.get(k, 0.0) + move
+                self.moved[k] = self.moved.get(k, 0.0) + float(move)
                 s.map_prediction = None
 
     def _notify(self) -> None:
@@ -837,7 +834,7 @@ def solve_map(poses: np.ndarray, edges: list[Edge], hard: set[tuple[int, int]]) 
 
 
 def _same_pose(A: np.ndarray, B: np.ndarray) -> bool:
-    return _move(A, B) <= MOVED_M
+    return pose_distance(A, B) <= MOVED_M
 
 
 def _describe(p: EdgePrediction | None) -> str:

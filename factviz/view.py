@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from fact.geometry import N_CLASSES, class_label
-from fact.predict import EdgePrediction
+from fact.verdicts import EdgePrediction
 from factviz.draw import (
     INSUFFICIENT_COLOR,
     REJECTED_COLOR,
@@ -85,8 +85,8 @@ class ClientView:
             self._build_legend()
             self._draw_map()
             self._frame_map()
-        if self.app.lod:  # a big map: fine scans around the camera's focus, following it
-            self.draw_detail(np.asarray(self.client.camera.look_at, np.float64))
+        if self.app.lod:  # a big map: fine scans around the camera's focus, following it, after the map is out
+            self.app.spawn(lambda: self._camera_moved(None), name="factviz-detail", client=client)
             client.camera.on_update(self._camera_moved)
         self._hotkeys()
 
@@ -190,8 +190,9 @@ class ClientView:
     def _camera_moved(self, _camera) -> None:
         """A big map: the fine scans follow the camera's focus (factviz.mapclouds)."""
         focus = np.asarray(self.client.camera.look_at, np.float64)
-        if self.clouds.moved_to(focus):
-            self.draw_detail(focus)
+        with self.lock:  # the first draw (a job at connect) and the camera's updates: one of them draws
+            if not self.closed and self.clouds.moved_to(focus):
+                self.draw_detail(focus)
 
     def draw_detail(self, focus: np.ndarray) -> None:
         """The fine scans around ``focus`` (world xyz), in place of those drawn before."""
@@ -355,6 +356,7 @@ class ClientView:
         self.client.flush()
         if k is not None:
             self.app.record("select_to_pair_sent", time.perf_counter() - t)
+            self.app.load_model()  # a fix may follow: the model loads while the expert looks
 
     def _update_history_buttons(self) -> None:
         """Undo / Redo enabled as the shared history allows, each saying what it would do (and whose edit)."""

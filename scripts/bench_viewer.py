@@ -46,7 +46,7 @@ def ground_truth_predictions(scene: Path) -> None:
     """predictions.json whose classes are the ground truth's (0.9 on the true class): the viewer measured alone."""
     from fact.geometry import N_CLASSES, pcr_class
     from fact.io.scene import load_scene
-    from fact.predict import predictions_json, summarise, write_predictions
+    from fact.verdicts import predictions_json, summarise, write_predictions
 
     s = load_scene(scene)
     preds = []
@@ -247,7 +247,7 @@ def main(argv: list[str] | None = None) -> int:
         browser = launch_chromium(pw)
         predicted = (scene / "predictions.json").exists()
         options = () if args.points is None else ("--points", str(args.points))
-        server = Server(scene, Path(tmp) / "factviz.log", args.port, options=options)
+        server = Server(scene, Path(tmp) / "factviz.log", args.port, options=options, until="listening")
         try:
             page = open_page(browser, server.url)
             result["startup"] = bench_startup(server, page, predicted)

@@ -23,8 +23,9 @@ from fact.io.transform import read_transform
 from fact.learn.model import ModelConfig, build_model
 from fact.learn.weights import save_model
 from fact.mapping.degeneracy import translation_constraint
-from fact.predict import COVISIBLE_REPEATS, EdgePrediction, Predictor, Unscorable
+from fact.predict import COVISIBLE_REPEATS, Predictor
 from fact.sensors import get_sensor
+from fact.verdicts import EdgePrediction, Unscorable
 from factviz.journal import JOURNAL_NAME
 from factviz.report import summary
 from factviz.review import Review, read_predictions

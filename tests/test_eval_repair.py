@@ -14,7 +14,7 @@ from test_review_repair import GROSS, TruthPredictor
 from fact.geometry import from_xyz_rpy
 from fact.io.scene import save_scene
 from fact.mapping.posegraph import rechain
-from fact.predict import summarise
+from fact.verdicts import summarise
 from factviz.cli import main
 from factviz.eval_repair import ORDERS, evaluate, summary_lines, write_report
 from factviz.review import Review

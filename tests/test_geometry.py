@@ -4,12 +4,16 @@ import pytest
 from fact.geometry import (
     CLASS_BOUNDS_M,
     epsilon,
+    from_quat,
     from_xyz_rpy,
     invert,
     make_T,
+    nearest_rigid,
     pcr_class,
+    pose_distance,
     random_perturbation,
     rotation_angle,
+    rotation_deviation,
     synthetic_perturbation,
     to_xyz_rpy,
 )
@@ -91,3 +95,43 @@ def test_class_representatives_are_the_interval_midpoints():
     from fact.geometry import CLASS_EPS_M
 
     assert CLASS_EPS_M == pytest.approx((0.015, 0.065, 0.175, 0.375, 0.75))
+
+
+def test_rotation_angle_by_hand_near_zero_and_near_pi():
+    for a in (0.0, 1e-9, 1e-4, 0.3, 2.0, np.pi - 1e-7, np.pi):
+        T = make_T(rz(a))
+        assert rotation_angle(T) == pytest.approx(a, abs=1e-12)
+    axis = np.array([1.0, -2.0, 0.5]) / np.linalg.norm([1.0, -2.0, 0.5])
+    from scipy.spatial.transform import Rotation
+
+    assert rotation_angle(make_T(Rotation.from_rotvec(0.7 * axis).as_matrix())) == pytest.approx(0.7, abs=1e-12)
+
+
+def test_batched_geometry_equals_one_at_a_time():
+    rng = np.random.default_rng(3)
+    T = np.stack([from_xyz_rpy(*rng.normal(size=3) * 5, *rng.uniform(-3, 3, 3)) for _ in range(20)])
+    assert np.allclose(invert(T), [invert(x) for x in T], atol=1e-15)
+    assert np.allclose(rotation_angle(T), [rotation_angle(x) for x in T], atol=1e-12)
+    B = T[::-1]
+    assert np.allclose(pose_distance(T, B), [pose_distance(a, b) for a, b in zip(T, B)])
+    assert pose_distance(T[0], T[0]) == pytest.approx(0.0, abs=1e-12)
+    D = make_T(rz(0.1), [3.0, 4.0, 0.0])  # 5 m and 0.1 rad: 5 + 10 x 0.1
+    assert pose_distance(T[0], T[0] @ D) == pytest.approx(6.0)
+    q = rng.normal(size=(20, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    t = rng.normal(size=(20, 3))
+    assert np.allclose(from_quat(t, q), [from_quat(a, b) for a, b in zip(t, q)])
+
+
+def test_nearest_rigid_of_a_stack_mends_the_printed_ones_and_refuses_a_reflection():
+    T = np.stack([from_xyz_rpy(1, 2, 3, 0.1, 0.2, 0.3), from_xyz_rpy(0, 0, 0, 1.0, -0.5, 2.0)])
+    printed = np.round(T, 6)  # a file's decimals: not quite a rotation
+    fixed = nearest_rigid(printed)
+    assert np.array_equal(nearest_rigid(T), T)  # exact ones are kept as they are
+    assert (rotation_deviation(fixed[:, :3, :3]) < 1e-12).all() and np.abs(fixed - T).max() < 2e-6
+    assert np.array_equal(fixed[1], nearest_rigid(printed[1]))
+    bad = T.copy()
+    bad[1, :3, 0] *= -1  # a reflection
+    assert rotation_deviation(bad[:, :3, :3])[1] == np.inf
+    with pytest.raises(ValueError, match="not a rotation"):
+        nearest_rigid(bad)

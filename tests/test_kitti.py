@@ -148,6 +148,9 @@ def test_poses_file_rotations_are_checked_and_made_exact(tmp_path):
     path.write_text(printed + "\n" + " ".join(repr(float(v)) for v in skewed[:3].reshape(-1)) + "\n")
     with pytest.raises(FactError, match=r"poses.txt:2: .*not a rotation"):
         read_kitti_poses(path)
+    path.write_text(printed + "\n\n" + "nan " + printed.split(" ", 1)[1] + "\n")  # line 3 (2 is blank)
+    with pytest.raises(FactError, match=r"poses.txt:3: values must be finite"):
+        read_kitti_poses(path)
     mirrored = np.diag([1.0, 1.0, -1.0, 1.0])
     path.write_text(" ".join(repr(float(v)) for v in mirrored[:3].reshape(-1)) + "\n")
     with pytest.raises(FactError, match="not a rotation"):

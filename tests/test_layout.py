@@ -31,7 +31,7 @@ STAGES = (
     ("fact.features", "fact.mapping"),
     ("fact.sim", "fact.baselines"),
     ("fact.learn",),
-    ("fact.predict", "fact.repair", "fact.triage"),
+    ("fact.verdicts", "fact.predict", "fact.repair", "fact.triage"),
     ("fact.cluster",),
     ("fact.eval",),
     ("fact.adapt",),

@@ -12,7 +12,8 @@ from fact.learn.model import (
     model_config,
     predict_proba,
 )
-from fact.learn.weights import load_model, resolve_weights, save_model, with_prior
+from fact.learn.modelfile import resolve_weights
+from fact.learn.weights import load_model, save_model, with_prior
 
 FEATURES = [f"f{i}" for i in range(8)]
 TINY = dict(npoints=64, nblocks=2, base_channels=8, transformer_dim=16, head_hidden=(16, 8))

@@ -20,16 +20,8 @@ from fact.geometry import CLASS_BOUNDS_M, CLASS_EPS_M
 from fact.io.scene import Scan, save_scene
 from fact.learn.model import ModelConfig, build_model
 from fact.learn.weights import save_model
-from fact.predict import (
-    PREDICTIONS_FORMAT,
-    Predictor,
-    predict_inputs,
-    predict_scene,
-    predictions_json,
-    predictions_stamp,
-    scene_inputs,
-    summarise,
-)
+from fact.predict import Predictor, predict_inputs, predict_scene, scene_inputs
+from fact.verdicts import PREDICTIONS_FORMAT, predictions_json, predictions_stamp, summarise
 
 
 @pytest.fixture(scope="module")

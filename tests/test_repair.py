@@ -6,20 +6,19 @@ import numpy as np
 import pytest
 from simdrive import urban_drive
 
-from fact.geometry import epsilon, from_xyz_rpy, pcr_class, rotation_angle
+from fact.geometry import epsilon, from_xyz_rpy, pcr_class, pose_distance, rotation_angle
 from fact.io.scene import Edge
 from fact.mapping.candidates import (
     global_registration,
     information_without_axis,
     keep_along_axis,
-    pose_distance,
     refine_holding_axis,
     refine_hypotheses,
 )
 from fact.mapping.degeneracy import Constraint
 from fact.mapping.registration import crop_range
-from fact.predict import EdgePrediction, summarise
 from fact.repair import WEAK_SOURCE, improves, repair_edge
+from fact.verdicts import EdgePrediction, summarise
 
 GROSS = from_xyz_rpy(6.0, 5.0, 0.3, 0.0, 0.0, np.radians(30))  # ~8 m and 30 deg
 

@@ -20,8 +20,8 @@ from fact.io.kitti_poses import read_kitti_poses
 from fact.io.pointcloud import read_pcd, read_ply
 from fact.io.scene import Edge, Scan, Scene, odometry_edges, save_scene
 from fact.io.tum import read_tum
-from fact.predict import predictions_json, summarise, write_predictions
 from fact.sensors import HDL32E
+from fact.verdicts import predictions_json, summarise, write_predictions
 from factviz.cli import app
 from factviz.report import export_review, summary
 from factviz.review import Proposal, Review

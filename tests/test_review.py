@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from fact.errors import FactError
-from fact.geometry import from_xyz_rpy, relative
+from fact.geometry import from_xyz_rpy, pose_distance, relative
 from fact.io.scene import Edge, Scan, Scene, odometry_edges, save_scene
 from fact.mapping.degeneracy import translation_constraint
-from fact.predict import summarise
 from fact.sensors import HDL32E
+from fact.verdicts import summarise
 from factviz.journal import JOURNAL_NAME, Journal
-from factviz.review import MOVED_M, Conflict, NoImprovement, Proposal, Review, _move
+from factviz.review import MOVED_M, Conflict, NoImprovement, Proposal, Review
 
 BAD = 3  # index of the odometry edge made wrong
 
@@ -134,8 +134,9 @@ def test_journal_replay_resumes_exactly(tmp_path):
     assert np.array_equal(again.poses, r.poses)
     # the re-scoring they await resumes on open: the edges the journal moved as a whole (solved once, at the end)
     opened = Review(load_scene(tmp_path / "s"), _preds(s))
-    moved = {k for k, e in enumerate(s.edges) if _move(relative(opened.poses[e.target], opened.poses[e.source]),
-                                                       relative(again.poses[e.target], again.poses[e.source])) > MOVED_M}  # fmt: skip
+    ends = np.array([e.key for e in s.edges])
+    implied = [relative(P[ends[:, 0]], P[ends[:, 1]]) for P in (opened.poses, again.poses)]
+    moved = set(np.flatnonzero(pose_distance(*implied) > MOVED_M).tolist())
     assert again.affected == moved and moved and moved <= r.affected
     assert not again.can_redo and again.can_undo
     again.undo()

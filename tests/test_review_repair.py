@@ -12,8 +12,8 @@ from simdrive import urban_drive
 
 from fact.geometry import epsilon, from_xyz_rpy, pcr_class, relative
 from fact.io.scene import load_scene, save_scene
-from fact.predict import summarise
 from fact.repair import WEAK_SOURCE
+from fact.verdicts import summarise
 from factviz.journal import JOURNAL_NAME
 from factviz.review import NoImprovement, Review
 

@@ -92,3 +92,23 @@ def test_g2o_bad_lines(tmp_path):
     p.write_text("VERTEX_SE2 0 0 0 0\n")
     with pytest.raises(FactError, match=r":1: unsupported g2o element"):
         read_g2o(p)
+
+
+def test_g2o_read_at_once_names_the_line_of_a_bad_value(tmp_path):
+    ident = "0 0 0 0 0 0 1"
+    upper = " ".join(["1"] + ["0"] * 20)
+    good = [f"VERTEX_SE3:QUAT {i} {ident}" for i in range(3)] + [
+        f"EDGE_SE3:QUAT {i} {i + 1} {ident} {upper}" for i in range(2)
+    ]
+    p = tmp_path / "g.g2o"
+    for k, bad, why in ((1, good[1].replace("0 0 0 0 0 0 1", "0 0 x 0 0 0 1"), "expected numbers"),
+                        (2, good[2].replace(" 1", " nan", 1), "values must be finite"),
+                        (4, good[4].replace(ident, "0 0 0 0 0 0 0"), "quaternion has zero length"),
+                        (3, good[3].replace(upper, "inf" + upper[1:]), "values must be finite")):  # fmt: skip
+        p.write_text("\n".join([*good[:k], bad, *good[k + 1 :]]) + "\n")
+        with pytest.raises(FactError, match=rf"g.g2o:{k + 1}: {why}"):
+            read_g2o(p)
+    p.write_text("\n".join(good) + "\n")
+    g = read_g2o(p)
+    assert sorted(g.vertices) == [0, 1, 2] and [e[:2] for e in g.edges] == [(0, 1), (1, 2)]
+    assert np.array_equal(g.edges[1][2], np.eye(4)) and g.edges[0][3][3, 3] == 1.0  # g2o's tx is rotation-first 3

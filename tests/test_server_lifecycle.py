@@ -149,3 +149,42 @@ def test_kill_9_leaves_no_worker_and_no_lock(unscored_scene, tmp_path):
         SceneLock(unscored_scene).release()
     finally:
         server.stop()
+
+
+def test_the_server_listens_while_the_scene_is_read_and_a_scene_that_fails_frees_the_port(unscored_scene, monkeypatch):
+    import threading
+    import urllib.request
+
+    from factviz.app import ViewerApp, serve
+    from factviz.review import Review
+
+    def page(port: int) -> bool:
+        try:
+            return urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2).status == 200
+        except OSError:
+            return False
+
+    monkeypatch.setattr(ViewerApp, "_resume", lambda self: None)  # no scoring in the background: not what is tested
+    real_open, release = Review.open, threading.Event()
+    monkeypatch.setattr(Review, "open", classmethod(lambda cls, root, p=None: release.wait(60) and real_open(root, p)))
+    port, out = free_port("127.0.0.1", 0), {}
+    job = threading.Thread(target=lambda: out.update(app=serve(unscored_scene, port=port, block=False)))
+    job.start()
+    wait_until(lambda: page(port), 30, "the page served while the scene is read")
+    assert job.is_alive() and "app" not in out  # still reading: a browser loads the page meanwhile
+    release.set()
+    job.join(60)
+    app = out["app"]
+    try:
+        assert app.server.get_port() == port and app.review.scene.name
+    finally:
+        app.close()
+
+    def broken(cls, root, p=None):
+        raise FactError("a broken scene")
+
+    monkeypatch.setattr(Review, "open", classmethod(broken))
+    with pytest.raises(FactError, match="a broken scene"):
+        serve(unscored_scene, port=port, block=False)
+    assert free_port("127.0.0.1", port) == port  # the early server stopped with it ...
+    SceneLock(unscored_scene).release()  # ... and the scene's lock is free

@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 
 from fact.mapping.evidence import CycleEvidence, KinematicEvidence
-from fact.predict import summarise
 from fact.triage import DRIFT_M, MAP_MOVE_M, MAX_TIED, Evidence, flags, priority
+from fact.verdicts import summarise
 
 
 def _pred(cls: int, p: float = 0.9, drift: float | None = None):

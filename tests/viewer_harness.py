@@ -66,10 +66,12 @@ def wait_until(cond: Callable[[], T], timeout: float, what: str, step: float = 0
 class Server:
     """`factviz SCENE --port P` in a subprocess; its stderr (with the measured times) in a log file.
 
-    ``t0`` is taken just before the launch; the constructor returns once the server listens.
+    ``t0`` is taken just before the launch; the constructor returns once the scene is open (``until="ready"``) or
+    once the server listens, before it reads the scene (``until="listening"``: a browser can load the page then).
     """
 
-    def __init__(self, scene: Path, log: Path, port: int | None = None, timeout: float = 120, options=()):
+    def __init__(self, scene: Path, log: Path, port: int | None = None, timeout: float = 120, options=(),
+                 until: str = "ready"):  # fmt: skip
         self.port = port or free_port()
         self.log = log
         self.t0 = time.perf_counter()
@@ -80,7 +82,8 @@ class Server:
         )  # fmt: skip
         self.url = f"http://127.0.0.1:{self.port}"
         try:
-            wait_until(lambda: self._alive() and "open http" in self.text(), timeout, "factviz to start", 0.1)
+            line = {"ready": "open http", "listening": "listening on"}[until]
+            wait_until(lambda: self._alive() and line in self.text(), timeout, "factviz to start", 0.1)
         except BaseException:
             self.stop()
             raise

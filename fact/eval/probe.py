@@ -21,8 +21,9 @@ from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS, N_CLASSES, pcr_class
 from fact.learn.metrics import class_figures
 from fact.mapping.injected import errors_around, scan_returns
-from fact.predict import Predictor, summarise
+from fact.predict import Predictor
 from fact.sensors import SensorModel
+from fact.verdicts import summarise
 
 
 def probe_pair(

@@ -12,7 +12,8 @@ from fact.eval.calibration import expected_calibration_error, rows_probabilities
 from fact.eval.metrics import pcr_metrics
 from fact.geometry import BAD_CLASS
 from fact.io.scene import load_scene
-from fact.predict import Predictor, predict_inputs, predictions_json, scene_inputs, write_predictions
+from fact.predict import Predictor, predict_inputs, scene_inputs
+from fact.verdicts import predictions_json, write_predictions
 
 
 def edge_metrics(rows: list[dict]) -> dict:

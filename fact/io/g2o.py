@@ -14,7 +14,7 @@ import numpy as np
 
 from fact.errors import FactError
 from fact.geometry import from_quat, to_quat
-from fact.io.numbers import finite_floats, text_lines, unit_quaternion
+from fact.io.numbers import finite_rows, text_lines, unit_quaternions
 
 # Index permutation between rotation-first and translation-first 6-vectors (its own inverse).
 _SWAP = np.array([3, 4, 5, 0, 1, 2])
@@ -22,13 +22,13 @@ _IU = np.triu_indices(6)
 
 
 def rot_first_to_g2o(info: np.ndarray) -> np.ndarray:
-    """Reorder a rotation-first information matrix to g2o's translation-first order."""
-    return info[np.ix_(_SWAP, _SWAP)]
+    """Reorder a rotation-first information matrix (or each of (..., 6, 6)) to g2o's translation-first order."""
+    return info[..., _SWAP, :][..., _SWAP]
 
 
 def g2o_to_rot_first(info: np.ndarray) -> np.ndarray:
-    """Reorder a g2o translation-first information matrix to rotation-first."""
-    return info[np.ix_(_SWAP, _SWAP)]
+    """Reorder a g2o translation-first information matrix (or each of (..., 6, 6)) to rotation-first."""
+    return info[..., _SWAP, :][..., _SWAP]
 
 
 @dataclass
@@ -60,8 +60,7 @@ def read_g2o(path: str | Path) -> G2OGraph:
     path = Path(path)
     if not path.is_file():
         raise FactError("g2o file not found", path)
-    vertices: dict[int, np.ndarray] = {}
-    edges = []
+    vertex_ids, vertex_rows, vertex_lines, ends, edge_rows, edge_lines = [], [], [], [], [], []
     for n, line in enumerate(text_lines(path), start=1):
         fields = line.split()
         if not fields or fields[0].startswith("#") or fields[0] == "FIX":
@@ -70,20 +69,28 @@ def read_g2o(path: str | Path) -> G2OGraph:
         if tag == "VERTEX_SE3:QUAT":
             if len(fields) != 9:
                 raise FactError(f"VERTEX_SE3:QUAT needs 8 values, found {len(fields) - 1}", path, n)
-            v = finite_floats(fields[2:], path, n)
-            vertices[_id(fields[1], path, n)] = from_quat(v[:3], unit_quaternion(v[3:7], path, n))
+            vertex_ids.append(_id(fields[1], path, n))
+            vertex_rows.append(fields[2:])
+            vertex_lines.append(n)
         elif tag == "EDGE_SE3:QUAT":
             if len(fields) != 31:
                 raise FactError(f"EDGE_SE3:QUAT needs 30 values, found {len(fields) - 1}", path, n)
-            v = finite_floats(fields[3:], path, n)
-            T = from_quat(v[:3], unit_quaternion(v[3:7], path, n))
-            info_g2o = np.zeros((6, 6))
-            info_g2o[_IU] = v[7:]
-            info_g2o = info_g2o + np.triu(info_g2o, 1).T
-            edges.append((_id(fields[1], path, n), _id(fields[2], path, n), T, g2o_to_rot_first(info_g2o)))
+            ends.append((_id(fields[1], path, n), _id(fields[2], path, n)))
+            edge_rows.append(fields[3:])
+            edge_lines.append(n)
         else:
             raise FactError(f"unsupported g2o element {tag!r} (only VERTEX_SE3:QUAT, EDGE_SE3:QUAT)", path, n)
-    return G2OGraph(vertices, edges)
+    V, E = finite_rows(vertex_rows, vertex_lines, path, 7), finite_rows(edge_rows, edge_lines, path, 28)
+    V[:, 3:7], E[:, 3:7] = (
+        unit_quaternions(V[:, 3:7], path, vertex_lines),
+        unit_quaternions(E[:, 3:7], path, edge_lines),
+    )
+    poses, Ts = from_quat(V[:, :3], V[:, 3:7]), from_quat(E[:, :3], E[:, 3:7])  # the rotations at once: fast
+    info_g2o = np.zeros((len(E), 6, 6))
+    info_g2o[:, _IU[0], _IU[1]] = E[:, 7:]
+    info_g2o = info_g2o + np.triu(info_g2o, 1).swapaxes(1, 2)
+    infos = g2o_to_rot_first(info_g2o)
+    return G2OGraph(dict(zip(vertex_ids, poses)), [(a, b, T, info) for (a, b), T, info in zip(ends, Ts, infos)])
 
 
 def _id(token: str, path: Path, n: int) -> int:

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import nearest_rigid
-from fact.io.numbers import text_lines
+from fact.geometry import ROTATION_TOL, nearest_rigid, rotation_deviation
+from fact.io.numbers import finite_rows, text_lines
 
 
 def read_kitti_poses(path: str | Path) -> np.ndarray:
@@ -16,28 +16,25 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise FactError("poses file not found", path)
-    poses = []
+    rows, lines = [], []
     for n, line in enumerate(text_lines(path), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         fields = line.split()
         if len(fields) != 12:
             raise FactError(f"expected 12 values (a 3x4 pose), found {len(fields)}", path, n)
-        try:
-            vals = np.array([float(f) for f in fields])
-        except ValueError:
-            raise FactError("pose values must be numbers", path, n) from None
-        if not np.all(np.isfinite(vals)):
-            raise FactError("pose values must be finite", path, n)
-        T = np.eye(4)
-        T[:3, :4] = vals.reshape(3, 4)
-        try:
-            poses.append(nearest_rigid(T))  # printed decimals leave ~1e-7: made exact
-        except ValueError as e:
-            raise FactError(f"pose: {e}", path, n) from None
-    if not poses:
+        rows.append(fields)
+        lines.append(n)
+    if not rows:
         raise FactError("poses file holds no poses", path)
-    return np.stack(poses)
+    poses = np.tile(np.eye(4), (len(rows), 1, 1))
+    poses[:, :3, :4] = finite_rows(rows, lines, path, 12).reshape(-1, 3, 4)
+    dev = rotation_deviation(poses[:, :3, :3])
+    if (dev > ROTATION_TOL).any():
+        k = int(np.argmax(dev > ROTATION_TOL))
+        raise FactError(f"pose: the 3x3 block is not a rotation (|R^T R - I| up to {dev[k]:.2g}, or a reflection)",
+                        path, lines[k])  # fmt: skip
+    return nearest_rigid(poses)  # printed decimals leave ~1e-7: made exact
 
 
 def write_kitti_poses(path: str | Path, poses: np.ndarray) -> None:

@@ -8,7 +8,6 @@ network)}. Shipped weights live in ``fact/models/{pcr,synthetic}.pt``.
 
 from __future__ import annotations
 
-import hashlib
 import importlib
 import io
 import math
@@ -23,10 +22,10 @@ import torch
 from fact.errors import FactError, first_line
 from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, SYNTHETIC_LEVELS
 from fact.learn.model import ModelConfig, PointTransformerNet, build_model
+from fact.learn.modelfile import model_id, resolve_weights, weights_file
 from fact.learn.trees import TreeEnsemble
 
 FORMAT = "fact-model/1"
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 TASK_CLASSES = {"pcr": N_CLASSES, "synthetic": len(SYNTHETIC_LEVELS)}
 REQUIRED = ("state_dict", "model_config", "task", "n_classes", "class_bounds_m", "feature_names")
 
@@ -255,14 +254,6 @@ def write_with(src: str | Path, out: str | Path, **entries: Any) -> Path:
     return out
 
 
-def resolve_weights(path_or_name: str | Path) -> Path:
-    """A path as given, or a shipped model's file for a bare name ('pcr' -> fact/models/pcr.pt)."""
-    p = Path(path_or_name)
-    if p.exists() or p.suffix or len(p.parts) > 1:
-        return p
-    return MODELS_DIR / f"{p.name}.pt"
-
-
 def load_model(
     path_or_name: str | Path,
     *,
@@ -271,10 +262,7 @@ def load_model(
     device: str | torch.device = "cpu",
 ) -> LoadedModel:
     """Load and check weights (weights_only); feature names default to fact.features.local.FEATURE_NAMES."""
-    path = resolve_weights(path_or_name)
-    if not path.exists():
-        shipped = sorted(q.stem for q in MODELS_DIR.glob("*.pt"))
-        raise FactError(f"no such weights file (shipped models: {', '.join(shipped) or 'none'})", path)
+    path = weights_file(path_or_name)
     try:
         raw = path.read_bytes()
         d = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
@@ -291,8 +279,7 @@ def load_model(
     model = _network(config, d["state_dict"], path)
     model.to(device).eval()
     meta = {k: v for k, v in d.items() if k != "state_dict"}
-    model_id = hashlib.sha256(raw).hexdigest()[:12]
     trees = read_trees(d, config, path)
     return LoadedModel(
-        model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta, model_id, trees
+        model, config, d["task"], list(d["feature_names"]), tuple(d["class_bounds_m"]), meta, model_id(raw), trees
     )

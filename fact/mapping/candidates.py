@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fact.geometry import invert, rotation_angle, se3_exp
+from fact.geometry import pose_distance, se3_exp
 from fact.mapping.registration import _planar_normals, _voxel_centroids, reregister
 
 GLOBAL_VOXEL_M = 1.0  # FPFH on 1 m voxels: ~0.2 s for an HDL-32E pair, and the result refines to ~1 cm
@@ -33,12 +33,6 @@ class Candidate:
     inlier_rmse: float
     seconds: float
     also_from: list[str] = field(default_factory=list)  # other hypotheses that refined to the same pose
-
-
-def pose_distance(A: np.ndarray, B: np.ndarray) -> float:
-    """Translation difference plus 10 m times the rotation angle between two transforms (metres)."""
-    D = invert(A) @ B
-    return float(np.linalg.norm(D[:3, 3]) + 10.0 * rotation_angle(D))
 
 
 def global_registration(

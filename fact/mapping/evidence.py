@@ -255,7 +255,7 @@ def kinematic_evidence(
     for i, s in enumerate(steps):
         sides = _sides(steps, i, {s.k, *skip}, REFERENCE_EDGES)
         ref = [m.rate for m in sides if abs(m.mid - s.mid) <= REFERENCE_WINDOW_S]
-        acc = float(np.linalg.norm(s.rate[3:] - np.median(ref, axis=0)[3:])) / s.dt if ref else None
+        acc = float(np.linalg.norm(s.rate[3:] - _median_rows(ref)[3:])) / s.dt if ref else None
         speed, yaw = float(np.linalg.norm(s.M[:3, 3])) / s.dt, float(np.linalg.norm(s.rate[:3]))
         ratios: dict[Limit, float] = {
             "speed": speed / (lim.max_speed + lim.odometry_noise_m / s.dt),
@@ -269,6 +269,12 @@ def kinematic_evidence(
         out[s.k] = KinematicEvidence(s.dt, source, speed, acc, yaw, speed * yaw, ratios[w], w, ratios[w] > 1.0,
                                      s.measured_speed, off.get(s.k))  # fmt: skip
     return out
+
+
+def _median_rows(rows: list[np.ndarray]) -> np.ndarray:
+    """np.median(rows, axis=0) for a few rows, without its overhead (a sequence has thousands of steps)."""
+    a = np.sort(np.asarray(rows), axis=0)
+    return 0.5 * (a[(len(a) - 1) // 2] + a[len(a) // 2])
 
 
 def _speed_tolerance(s: _Step, lim: VehicleLimits) -> float:
@@ -417,7 +423,11 @@ def cycle_evidence(
 def map_disagreement(poses: np.ndarray, edges: Sequence[Edge]) -> list[float]:
     """Per edge, how far (m) the map ``poses`` places the source scan from where the measurement does: the
     translation of T_i_j^-1 P_i^-1 P_j, in the source frame."""
-    return [float(np.linalg.norm((invert(e.T) @ relative(poses[e.target], poses[e.source]))[:3, 3])) for e in edges]
+    if not edges:
+        return []
+    ends, T = np.array([e.key for e in edges]), np.array([e.T for e in edges])
+    D = invert(T) @ relative(poses[ends[:, 0]], poses[ends[:, 1]])
+    return np.linalg.norm(D[:, :3, 3], axis=1).tolist()
 
 
 def registration_drift(source: np.ndarray, target: np.ndarray, T: np.ndarray, num_threads: int = 2) -> float:
