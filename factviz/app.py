@@ -7,6 +7,7 @@ run in background threads; a redraw thread repaints every tab after each change 
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -24,7 +25,19 @@ from factviz.lock import SceneLock
 from factviz.overview import BROWSER_POINTS, MAP_SHARE, Overview, load_map_level, load_overview, n_points
 from factviz.review import Review, flagged
 
-START = time.perf_counter()  # process start (as near as the import): startup times are measured from here
+
+def _process_start() -> float:
+    """The process's start on the perf_counter clock (Linux: /proc; elsewhere this module's import)."""
+    now = time.perf_counter()
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])  # field 22: starttime
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return now - max(0.0, uptime - ticks / os.sysconf("SC_CLK_TCK"))
+    except (OSError, ValueError, IndexError):
+        return now
+
+
+START = _process_start()  # startup times (startup_to_map_sent) are measured from here
 PREDICT_CHUNK = 8  # edges scored between writes of predictions.json: a stopped server resumes from the last
 MODEL_WARMUP_S = 30.0  # after the first tab's map is sent, the model loads (factviz opens and draws without it)
 
