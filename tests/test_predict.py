@@ -166,3 +166,31 @@ def test_eval_cli_reports_every_edge(weights, scene, tmp_path):
     assert doc["model_id"] == Predictor(weights).model_id and (tmp_path / "ev" / "confusion.png").is_file()
     n_constrained = sum(not r["weakly_constrained"] for r in rows)  # the figures without weakly constrained scans
     assert (doc["constrained"] or {"n": 0})["n"] == n_constrained
+
+
+def test_a_predictor_finds_its_model_at_once_and_loads_it_on_first_use(weights, tmp_path):
+    import pickle
+
+    from fact.learn.weights import load_model
+
+    p = Predictor(weights, task="pcr")
+    assert p.model_id == load_model(weights).model_id  # the file's id, before any load
+    assert p.loaded is p.loaded and p.loaded.task == "pcr" and p.n_points == 128
+    copy = pickle.loads(pickle.dumps(p))  # a Ray task's copy: loaded, with a lock of its own
+    assert copy.model_id == p.model_id and copy.loaded.model_id == p.model_id
+    with pytest.raises(FactError, match="no such weights file"):
+        Predictor(tmp_path / "none.pt")  # a missing file is said at once
+    other = Predictor(weights, task="synthetic")  # a model of another task: said at its first use
+    with pytest.raises(FactError, match="weights are for the 'pcr' task, not 'synthetic'"):
+        other.ready()
+
+
+def test_the_viewer_opens_without_torch():
+    """factviz's modules and a named model import no torch: the viewer draws the map before it loads."""
+    import subprocess
+    import sys
+
+    code = ("import sys, factviz.app, factviz.view, factviz.pairview, factviz.report; from fact.predict import "
+            "Predictor; Predictor('pcr', task='pcr'); print(sorted(m for m in ('torch', 'numba') if m in sys.modules))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stderr + out.stdout
