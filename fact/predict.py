@@ -81,7 +81,11 @@ class Predictor:
             if self._loaded is None:
                 from fact.learn.weights import load_model
 
-                self._loaded = load_model(self.path, task=self.task)
+                loaded = load_model(self.path, task=self.task)
+                if loaded.model_id != self._model_id:  # what was checked against it (predictions.json) is stale
+                    raise FactError(f"the weights file changed since it was named (id {self._model_id}, now "
+                                    f"{loaded.model_id}); restart to use the new weights", self.path)  # fmt: skip
+                self._loaded = loaded
                 if self.threads:
                     _torch_threads(self.threads)
             return self._loaded

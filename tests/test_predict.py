@@ -180,6 +180,12 @@ def test_a_predictor_finds_its_model_at_once_and_loads_it_on_first_use(weights, 
     assert copy.model_id == p.model_id and copy.loaded.model_id == p.model_id
     with pytest.raises(FactError, match="no such weights file"):
         Predictor(tmp_path / "none.pt")  # a missing file is said at once
+    moved = tmp_path / "m.pt"
+    moved.write_bytes(weights.read_bytes())
+    replaced = Predictor(moved)
+    moved.write_bytes(weights.read_bytes() + b"\0")  # replaced between naming and loading
+    with pytest.raises(FactError, match="the weights file changed since it was named"):
+        replaced.ready()
     other = Predictor(weights, task="synthetic")  # a model of another task: said at its first use
     with pytest.raises(FactError, match="weights are for the 'pcr' task, not 'synthetic'"):
         other.ready()
