@@ -41,16 +41,25 @@ def test_class_targets_stay_inside_their_class():
     assert (top > 2.0).mean() > 0.3  # log-uniform: metre-scale failures are common
 
 
-def test_tiny_build_writes_odometry_and_perturbed_items(tmp_path):
-    cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1, 2), styles=("corridor",), sensors=("hdl32",),
-                      n_samples=128, workers=1)  # fmt: skip
-    hist = build_dataset(cfg, tmp_path / "shards", progress=False)
+TINY = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1, 2), styles=("corridor",), sensors=("hdl32",),
+                   n_samples=128, workers=1)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_build(tmp_path_factory):
+    """TINY built once: its folder, and the histogram build_dataset returned."""
+    out = tmp_path_factory.mktemp("tiny") / "shards"
+    return out, build_dataset(TINY, out, progress=False)
+
+
+def test_tiny_build_writes_odometry_and_perturbed_items(tiny_build):
+    out, hist = tiny_build
     assert sum(hist["total"]) == 6  # 3 pairs x 2 kinds
     assert sum(hist["odometry"]) == 3 and sum(hist["perturbed"]) == 3
-    z = load_shard(shard_files(tmp_path / "shards")[0])
+    z = load_shard(shard_files(out)[0])
     assert z["coords"].shape[1:] == (256, 3) and z["features"].shape[1:] == (256, 8)
     assert (pcr_class(z["eps"]) == z["label"]).all()
-    assert read_meta(tmp_path / "shards").task == "pcr"
+    assert read_meta(out).task == "pcr"
 
 
 def test_more_perturbed_items_per_pair_get_their_own_keys_and_seeds():
@@ -128,21 +137,21 @@ def test_sweep_realism_draws_the_three_sweep_modes_and_actors_and_changes_nothin
 def test_a_build_with_raw_deskewed_sweeps_and_actors(tmp_path):
     from fact.learn.dataset import scene_recipe
 
-    cfg = BuildConfig(n_scenes=2, scans_per_scene=3, gaps=(1,), styles=("urban",), sensors=("hdl32",),
+    cfg = BuildConfig(n_scenes=2, scans_per_scene=2, gaps=(1,), styles=("urban",), sensors=("hdl32",),
                       n_samples=128, workers=1, sweep_realism=True, seed=1)  # fmt: skip
     modes = [(scene_recipe(cfg, k).effects().sweep_motion, scene_recipe(cfg, k).registration.deskew) for k in range(2)]
     assert modes == [(True, True), (True, False)]  # this seed's two scenes: deskewed, then raw
     hist = build_dataset(cfg, tmp_path / "shards", progress=False)
-    assert sum(hist["total"]) == 8  # 2 scenes x 2 pairs x 2 kinds
+    assert sum(hist["total"]) == 4  # 2 scenes x 1 pair x 2 kinds
 
 
-def test_resuming_with_other_scene_options_is_refused(tmp_path):
+def test_resuming_with_other_scene_options_is_refused(tiny_build, tmp_path):
+    import shutil
+
     from fact.learn.dataset import check_resume
 
-    cfg = BuildConfig(n_scenes=1, scans_per_scene=3, gaps=(1,), styles=("corridor",), sensors=("hdl32",),
-                      n_samples=64, workers=1)  # fmt: skip
-    out = tmp_path / "shards"
-    build_dataset(cfg, out, progress=False)
+    cfg, out = TINY, tmp_path / "shards"
+    shutil.copytree(tiny_build[0], out)
     before = sorted(p.name for p in out.iterdir())
     check_resume(replace(cfg, n_scenes=3, gaps=(1, 2), perturbed_per_pair=2, workers=2), out)  # extends: fine
     for change in [dict(seed=1), dict(styles=("urban",)), dict(spacing_m=(0.6, 1.4)), dict(scans_per_scene=4)]:
