@@ -53,7 +53,7 @@ def main() -> None:
         "registration": {"method": "gicp", "loop_radius_m": 8, "loop_min_gap": 20},
     })  # fmt: skip
     scene_dir = save_scene(simulate_scene(rec, progress=False), tmp / "scene")
-    scene, predictor = load_scene(scene_dir), Predictor()
+    scene, predictor = load_scene(scene_dir), Predictor().ready()
     cfg = BuildConfig(n_scenes=a.scenes, scans_per_scene=12, gaps=(1, 2), sensors=("hdl32",), workers=2)
     # This machine's own speed drifts by tens of % over minutes: each Ray run sits between two local runs of
     # the same work and is compared with their mean. One head throughout (a process reads Ray's token once);

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--pairs", type=int, default=6)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
-    predictor, rng, rows = Predictor("pcr"), np.random.default_rng(0), []
+    predictor, rng, rows = Predictor("pcr").ready(), np.random.default_rng(0), []
     for target, source, T_true, sensor in bench_pairs(args.pairs):
         scene = Scene([Scan(target), Scan(source)], np.stack([np.eye(4), T_true]), [], sensor)
         edge = Edge(0, 1, T_true @ gross_error(rng), "odometry")

@@ -121,7 +121,7 @@ def scene_throughput(scene, model: str = "pcr", progress: bool = True) -> dict:
     memory of the process and its workers together."""
     from fact.predict import Predictor, measured_predict_scene
 
-    preds, dt, peak_gb = measured_predict_scene(scene, Predictor(model), progress=progress)
+    preds, dt, peak_gb = measured_predict_scene(scene, Predictor(model).ready(), progress=progress)
     return {"scene": scene.name, "edges": len(preds), "seconds": dt, "edges_per_s": len(preds) / dt,
             "peak_memory_gb": peak_gb}  # fmt: skip
 
