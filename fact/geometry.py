@@ -36,9 +36,6 @@ def make_T(R: np.ndarray | None = None, t: np.ndarray | None = None) -> np.ndarr
 def invert(T: np.ndarray) -> np.ndarray:
     """Inverse of a rigid transform, or of each of (..., 4, 4), exact in structure (R^T, -R^T t)."""
     T = np.asarray(T, dtype=np.float64)
-    if T.ndim == 2:
-        R, t = T[:3, :3], T[:3, 3]
-        return make_T(R.T, -R.T @ t)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
     out = np.zeros(T.shape)
     out[..., :3, :3] = Rt
@@ -136,17 +133,27 @@ def rotation_deviation(R: np.ndarray) -> float | np.ndarray:
     return float(dev) if dev.ndim == 0 else dev
 
 
+class NotARotation(ValueError):
+    """A 3x3 block too far from a rotation; ``index``: its position in a batch (None for one transform)."""
+
+    def __init__(self, message: str, index: int | None = None):
+        super().__init__(message)
+        self.index = index
+
+
 def nearest_rigid(T: np.ndarray) -> np.ndarray:
     """T with its 3x3 block replaced by the nearest rotation (SVD) so that inverting by transpose is exact;
     T itself when it is a rotation to 1e-9 already (files written at full precision read back exactly). Also
     each of (..., 4, 4).
 
-    ValueError when a block is further than ROTATION_TOL from a rotation, or a reflection.
+    NotARotation (a ValueError) when a block is further than ROTATION_TOL from a rotation, or a reflection.
     """
     out = np.array(T, dtype=np.float64)
     dev = np.asarray(rotation_deviation(out[..., :3, :3]))
-    if (dev > ROTATION_TOL).any():
-        raise ValueError(f"the 3x3 block is not a rotation (|R^T R - I| up to {dev.max():.2g}, or a reflection)")
+    if (far := dev > ROTATION_TOL).any():
+        k = np.unravel_index(np.argmax(far), far.shape) if far.ndim else ()
+        raise NotARotation(f"the 3x3 block is not a rotation (|R^T R - I| up to {dev[k]:.2g}, or a reflection)",
+                           int(np.ravel_multi_index(k, far.shape)) if far.ndim else None)  # fmt: skip
     fix = dev > 1e-9
     if fix.any():
         U, _, Vt = np.linalg.svd(out[..., :3, :3][fix])

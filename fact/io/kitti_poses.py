@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from fact.errors import FactError
-from fact.geometry import ROTATION_TOL, nearest_rigid, rotation_deviation
+from fact.geometry import NotARotation, nearest_rigid
 from fact.io.numbers import finite_rows, text_lines
 
 
@@ -29,12 +29,10 @@ def read_kitti_poses(path: str | Path) -> np.ndarray:
         raise FactError("poses file holds no poses", path)
     poses = np.tile(np.eye(4), (len(rows), 1, 1))
     poses[:, :3, :4] = finite_rows(rows, lines, path, 12).reshape(-1, 3, 4)
-    dev = rotation_deviation(poses[:, :3, :3])
-    if (dev > ROTATION_TOL).any():
-        k = int(np.argmax(dev > ROTATION_TOL))
-        raise FactError(f"pose: the 3x3 block is not a rotation (|R^T R - I| up to {dev[k]:.2g}, or a reflection)",
-                        path, lines[k])  # fmt: skip
-    return nearest_rigid(poses)  # printed decimals leave ~1e-7: made exact
+    try:
+        return nearest_rigid(poses)  # printed decimals leave ~1e-7: made exact
+    except NotARotation as e:
+        raise FactError(f"pose: {e}", path, lines[e.index]) from None
 
 
 def write_kitti_poses(path: str | Path, poses: np.ndarray) -> None:
