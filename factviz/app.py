@@ -71,20 +71,9 @@ def height_range(world: np.ndarray) -> tuple[float, float]:
 class ViewerApp:
     """The server, the shared review and the per-tab views."""
 
-    def __init__(
-        self,
-        review: Review,
-        *,
-        host: str = "127.0.0.1",
-        port: int = 8080,
-        overview: Overview | None = None,
-        points: int = BROWSER_POINTS,
-        server=None,
-    ):
-        """``server``: a viser server already listening (serve() starts it before the scene is read: the browser
-        loads its page meanwhile); else one is started on host:port."""
-        import viser
-
+    def __init__(self, review: Review, server, *, overview: Overview | None = None, points: int = BROWSER_POINTS):
+        """``server``: a viser server already listening (serve() starts it before the scene is read, Opening: the
+        browser loads its page meanwhile)."""
         from factviz.view import ClientView
 
         self.review = review
@@ -119,7 +108,7 @@ class ViewerApp:
         self._jobs: list[threading.Thread] = []
         self._model_job: threading.Thread | None = None  # load_model's
         self._model_lock = threading.Lock()
-        self.server = server or viser.ViserServer(host=host, port=port, label="factviz", verbose=False)
+        self.server = server
         self._light_scene()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -397,7 +386,7 @@ def serve(root: str | Path, *, model: str = "pcr", host: str = "127.0.0.1", port
         log(f"listening on {host}:{port}, opening the scene")
         review = Review.open(root, predictor)
         opening.done()
-        app = ViewerApp(review, host=host, port=port, points=points, server=opening.server)
+        app = ViewerApp(review, opening.server, points=points)
     except BaseException:
         if opening is not None:
             opening.server.stop()

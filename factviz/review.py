@@ -208,9 +208,8 @@ class Review:
         self.index = {s.edge.key: k for k, s in enumerate(self.states)}
         self.poses = np.array(scene.poses, dtype=np.float64)
         self.affected: set[int] = set()
-        self.moved: dict[
-            int, float
-        ] = {}  # of each affected edge: how far (m, pose_distance) its implied transform moved
+        # of each affected edge: how far (m, pose_distance) its implied transform moved
+        self.moved: dict[int, float] = {}
         self.lock = threading.RLock()
         self.listeners: list[Callable[[Review], None]] = []
         self._done: list[_Change] = []
@@ -751,7 +750,7 @@ class Review:
         self._evidence(solved)
         new = np.array(self.scene.poses, dtype=np.float64) if not self._done else solved
         self.poses = new
-        ends = np.array([(s.edge.target, s.edge.source) for s in self.states], dtype=np.int64).reshape(-1, 2)
+        ends = np.array([s.edge.key for s in self.states], dtype=np.int64).reshape(-1, 2)
         moves = pose_distance(relative(old[ends[:, 0]], old[ends[:, 1]]), relative(new[ends[:, 0]], new[ends[:, 1]]))
         for k, (s, move) in enumerate(zip(self.states, moves)):
             if move > MOVED_M:
