@@ -184,6 +184,17 @@ def test_init_from_starts_at_the_given_weights(toy, tmp_path):
                          init_from=tmp_path / "a" / "model.pt"))  # fmt: skip
 
 
+def test_init_from_another_head_takes_the_body_and_a_fresh_output(toy, tmp_path):
+    train(toy_config(toy, tmp_path / "a", epochs=1))
+    first = dict(load_model(tmp_path / "a" / "model.pt", feature_names=list(TOY_FEATURES)).model.named_parameters())
+    train(toy_config(toy, tmp_path / "r", epochs=1, lr=0.0, weight_decay=0.0, head="regression",
+                     init_from=tmp_path / "a" / "model.pt"))  # fmt: skip
+    got = dict(load_model(tmp_path / "r" / "model.pt", feature_names=list(TOY_FEATURES)).model.named_parameters())
+    same = {k for k, p in got.items() if first[k].shape == p.shape and torch.equal(first[k], p)}
+    assert len(same) == len(got) - 2  # all but the output layer's weight and bias
+    assert {k for k in got if k not in same} == {k for k in got if got[k].shape != first[k].shape}
+
+
 def test_distillation_keeps_the_network_near_its_teacher(toy, tmp_path):
     train(toy_config(toy, tmp_path / "teacher", epochs=3))
     teacher = tmp_path / "teacher" / "model.pt"

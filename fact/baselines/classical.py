@@ -21,6 +21,14 @@ def entropy_gain(features: np.ndarray) -> np.ndarray:
     return float(gain) if gain.ndim == 0 else gain
 
 
+def worst_where_missing(x) -> np.ndarray:
+    """Scores that grow with the misalignment, a non-finite one (no inlier, no overlap) made the worst: above
+    every finite one."""
+    x = np.asarray(x, np.float64)
+    top = np.nanmax(x[np.isfinite(x)]) if np.isfinite(x).any() else 0.0
+    return np.where(np.isfinite(x), x, top + 1.0)
+
+
 def fit_thresholds(scores: np.ndarray, labels: np.ndarray, n_classes: int) -> np.ndarray:
     """The n_classes - 1 increasing thresholds that classify the most ``labels`` right by ``scores``
     (class k between thresholds k-1 and k): the best non-decreasing labelling of the sorted scores."""

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fact.baselines.classical import worst_where_missing
 from fact.errors import FactError
 from fact.features.local import gaussian_entropy, segment_covariances
 from fact.features.pair import align_pair, ball_neighbourhoods
@@ -23,7 +24,7 @@ from fact.sensors import SensorModel
 
 @dataclass(frozen=True)
 class CoralSettings:
-    """CorAl's parameters (tuned on validation data, fact.baselines.coral.tune)."""
+    """CorAl's parameters (radius bounds and rejected share tuned on validation data: ``tune``)."""
 
     r_min_m: float = 0.3
     r_max_m: float = 2.0
@@ -50,14 +51,20 @@ class CoralFeatures:
         return self.h_joint - self.h_sep
 
 
-def coral_features(
-    target_pts: np.ndarray,
-    source_pts: np.ndarray,
-    T_target_source: np.ndarray,
-    sensor: SensorModel,
+@dataclass
+class PointEntropies:
+    """Per measured point of a pair: its joint and own-cloud entropies and whether it counts (overlap)."""
+
+    h_joint: np.ndarray
+    h_own: np.ndarray
+    counts: np.ndarray  # bool: its joint neighbourhood holds the other cloud, its own enough points
+
+
+def point_entropies(
+    target_pts: np.ndarray, source_pts: np.ndarray, T_target_source: np.ndarray, sensor: SensorModel,
     settings: CoralSettings = CoralSettings(),
-) -> CoralFeatures:
-    """CorAl's two features of a pair at the estimate T_target_source (both clouds in their sensor frames)."""
+) -> PointEntropies:  # fmt: skip
+    """The entropies of the sampled points of both clouds at T (radius bounds and sampling of ``settings``)."""
     s = settings
     if not (0 < s.r_min_m <= s.r_max_m and 0 <= s.reject_share < 1 and s.max_points >= 1):
         raise FactError(f"bad CorAl settings {asdict(s)}")
@@ -82,15 +89,78 @@ def coral_features(
         h_own.append(gaussian_entropy(cov_own))
         other = np.add.reduceat((side[flat] != i).astype(np.int64), starts) if len(flat) else np.zeros(len(q), int)
         both.append((other > 0) & (n_own >= s.min_points))
-    hj, ho, ov = np.concatenate(h_joint), np.concatenate(h_own), np.concatenate(both)
-    share = float(ov.mean())
+    return PointEntropies(np.concatenate(h_joint), np.concatenate(h_own), np.concatenate(both))
+
+
+def aggregate(points: PointEntropies, settings: CoralSettings = CoralSettings()) -> CoralFeatures:
+    """The pair's eq. 1 features over the points that count, less the lowest-entropy share."""
+    hj, ho, ov = points.h_joint, points.h_own, points.counts
+    share = float(ov.mean()) if len(ov) else 0.0
     keep = np.flatnonzero(ov)
-    if len(keep) and s.reject_share > 0:
-        keep = keep[np.argsort(hj[keep], kind="stable")[int(np.floor(s.reject_share * len(keep))) :]]
-    enough = share >= s.min_overlap_share and len(keep) >= 10
+    if len(keep) and settings.reject_share > 0:
+        keep = keep[np.argsort(hj[keep], kind="stable")[int(np.floor(settings.reject_share * len(keep))) :]]
+    enough = share >= settings.min_overlap_share and len(keep) >= 10
     if not len(keep):
         return CoralFeatures(float("nan"), float("nan"), share, 0, False)
     return CoralFeatures(float(hj[keep].mean()), float(ho[keep].mean()), share, int(len(keep)), enough)
+
+
+def coral_features(
+    target_pts: np.ndarray,
+    source_pts: np.ndarray,
+    T_target_source: np.ndarray,
+    sensor: SensorModel,
+    settings: CoralSettings = CoralSettings(),
+) -> CoralFeatures:
+    """CorAl's two features of a pair at the estimate T_target_source (both clouds in their sensor frames)."""
+    return aggregate(point_entropies(target_pts, source_pts, T_target_source, sensor, settings), settings)
+
+
+# The settings CorAl is tuned over (`tune`): its radius bounds, and the share of lowest entropies rejected.
+RADIUS_BOUNDS_M = ((0.2, 1.0), (0.3, 2.0), (0.5, 3.0))
+REJECT_SHARES = (0.0, 0.1, 0.2, 0.3)
+
+
+def setting_name(s: CoralSettings) -> str:
+    """A grid setting's key in measurement rows, e.g. "r0.3-2.0_q0.1"."""
+    return f"r{s.r_min_m:g}-{s.r_max_m:g}_q{s.reject_share:g}"
+
+
+def grid_features(
+    target_pts: np.ndarray, source_pts: np.ndarray, T_target_source: np.ndarray, sensor: SensorModel,
+    radius_bounds=RADIUS_BOUNDS_M, reject_shares=REJECT_SHARES, max_points: int = CoralSettings.max_points,
+) -> dict[str, CoralFeatures]:  # fmt: skip
+    """CorAl's features at every setting of the grid (the neighbourhoods measured once per radius bound)."""
+    out = {}
+    for r_min, r_max in radius_bounds:
+        base = CoralSettings(r_min_m=r_min, r_max_m=r_max, max_points=max_points)
+        points = point_entropies(target_pts, source_pts, T_target_source, sensor, base)
+        for q in reject_shares:
+            s = CoralSettings(r_min_m=r_min, r_max_m=r_max, reject_share=q, max_points=max_points)
+            out[setting_name(s)] = aggregate(points, s)
+    return out
+
+
+def finite_features(rows: list[CoralFeatures]) -> np.ndarray:
+    """(n, 2) (H_joint, H_sep); a pair too thin to measure (NaN) takes the side of misalignment."""
+    return np.c_[worst_where_missing([r.h_joint for r in rows]), worst_where_missing([r.h_sep for r in rows])]
+
+
+def tune(per_setting: dict[str, list[CoralFeatures]], labels: np.ndarray, n_classes: int, folds: int = 2,
+         seed: int = 0) -> tuple[str, dict[str, float]]:  # fmt: skip
+    """The grid setting whose classifier classifies the validation pairs best, cross-validated over ``folds``
+    (each fold by a classifier fitted on the others); returns it and every setting's accuracy. Ties: the first."""
+    y = np.asarray(labels, np.int64)
+    fold = np.random.default_rng(seed).permutation(len(y)) % folds
+    scores = {}
+    for name, rows in per_setting.items():
+        X, hits = finite_features(rows), 0
+        for k in range(folds):
+            model = CoralClassifier(n_classes).fit(X[fold != k], y[fold != k])
+            hits += int((model.predict(X[fold == k]) == y[fold == k]).sum())
+        scores[name] = hits / len(y)
+    best = max(scores, key=lambda k: scores[k])  # dicts keep the grid's order: the first of equals wins
+    return best, scores
 
 
 class CoralClassifier:

@@ -6,14 +6,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from fact.baselines.classical import cross_validated
+from fact.baselines.classical import cross_validated, worst_where_missing
 from fact.baselines.cloud_metrics import cloud_distances
 from fact.baselines.coral import CoralClassifier, coral_features
 from fact.baselines.residuals import residuals
 from fact.sensors import SensorModel
 
-# Scalar scores that grow with the misalignment (fitness falls: its negative), each a threshold baseline.
-SCORES = ("coral_gain", "neg_fitness", "point_rmse", "plane_rmse", "gicp_rmse", "chamfer_m", "hausdorff_m", "sinkhorn")
+# Scalar scores that grow with the misalignment (fitness falls: its negative), each a threshold baseline, and
+# their names in reports.
+SCORES = {"coral_gain": "CorAl entropy gain", "neg_fitness": "ICP fitness", "point_rmse": "inlier RMSE (point)",
+          "plane_rmse": "inlier RMSE (plane)", "gicp_rmse": "GICP residual", "chamfer_m": "Chamfer",
+          "hausdorff_m": "Hausdorff", "sinkhorn": "Sinkhorn divergence"}  # fmt: skip
 
 
 def pair_measures(target: np.ndarray, source: np.ndarray, T: np.ndarray, sensor: SensorModel) -> dict[str, float]:
@@ -30,16 +33,11 @@ def pair_measures(target: np.ndarray, source: np.ndarray, T: np.ndarray, sensor:
             "hausdorff_m": d.hausdorff_m, "sinkhorn": d.sinkhorn}  # fmt: skip
 
 
-def _finite(x: np.ndarray) -> np.ndarray:
-    """Non-finite scores (no inlier, no overlap) as the worst: above every finite one."""
-    x = np.asarray(x, np.float64)
-    top = np.nanmax(x[np.isfinite(x)]) if np.isfinite(x).any() else 0.0
-    return np.where(np.isfinite(x), x, top + 1.0)
-
-
 def cross_validated_coral(rows: list[dict], true: np.ndarray, n_classes: int, folds: int = 2, seed: int = 0):
     """Each pair's class from CorAl's ordinal regression fitted on the other folds."""
-    X = np.c_[_finite([r["coral_h_joint"] for r in rows]), _finite([r["coral_h_sep"] for r in rows])]
+    X = np.c_[
+        worst_where_missing([r["coral_h_joint"] for r in rows]), worst_where_missing([r["coral_h_sep"] for r in rows])
+    ]
     fold = np.random.default_rng(seed).permutation(len(rows)) % folds
     pred = np.zeros(len(rows), np.int64)
     for k in range(folds):
@@ -52,5 +50,5 @@ def baseline_predictions(rows: list[dict], true: np.ndarray, n_classes: int, see
     """method -> each pair's class: CorAl's regression and a threshold baseline per score in SCORES."""
     out = {"coral": cross_validated_coral(rows, true, n_classes, seed=seed)}
     for name in SCORES:
-        out[name] = cross_validated(_finite([r[name] for r in rows]), true, n_classes, folds=2, seed=seed)
+        out[name] = cross_validated(worst_where_missing([r[name] for r in rows]), true, n_classes, folds=2, seed=seed)
     return out

@@ -14,22 +14,32 @@ TTA_DRAWS = 4  # random point subsets averaged when the network takes fewer poin
 
 
 @torch.no_grad()
-def network_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
-    """(n, n_classes) the network's own softmax (no prior, no trees): coords (n, 2m, 3), features (n, 2m, 8).
-
-    The mean over TTA_DRAWS random point subsets (seeded) when the network takes fewer points than given.
-    """
+def _mean_output(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int, post) -> np.ndarray:
+    """post(network output) of coords (n, 2m, 3), features (n, 2m, 8): the mean over TTA_DRAWS random point
+    subsets (seeded) when the network takes fewer points than given."""
     coords, x = torch.from_numpy(np.ascontiguousarray(coords)), torch.from_numpy(np.ascontiguousarray(features))
     n_all, n = coords.shape[1], loaded.config.npoints
     with denormals_flushed():
         if n >= n_all:
-            return torch.softmax(loaded.model(coords, x), -1).numpy()
+            return post(loaded.model(coords, x)).numpy()
         gen = torch.Generator().manual_seed(seed)
-        probs = 0
+        out = 0
         for _ in range(TTA_DRAWS):
             idx = torch.randperm(n_all, generator=gen)[:n]
-            probs = probs + torch.softmax(loaded.model(coords[:, idx], x[:, idx]), -1) / TTA_DRAWS
-    return probs.numpy()
+            out = out + post(loaded.model(coords[:, idx], x[:, idx])) / TTA_DRAWS
+    return out.numpy()
+
+
+def network_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(n, n_classes) the network's own softmax (no prior, no trees)."""
+    return _mean_output(loaded, coords, features, seed, lambda out: torch.softmax(out, -1))
+
+
+def regressed_epsilon(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:
+    """(n,) epsilon in metres of a regression-head network."""
+    if loaded.config.head != "regression":
+        raise ValueError("regressed_epsilon needs a regression-head network")
+    return _mean_output(loaded, coords, features, seed, lambda out: out).astype(np.float64)
 
 
 def class_probabilities(loaded: LoadedModel, coords: np.ndarray, features: np.ndarray, seed: int = 0) -> np.ndarray:

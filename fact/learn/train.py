@@ -71,7 +71,7 @@ class TrainConfig(BaseModel):
     test_scenes: list[str] | None = None
     resume: bool = False
     progress: bool = True
-    init_from: Path | None = None  # start from these weights (a model file or shipped name; same network config)
+    init_from: Path | None = None  # start from these weights (a model file or shipped name; same network body)
     drop_sources: dict[str, list[str]] | None = None  # per data folder, item sources left out (FeatureDataset)
     # Learning without forgetting: the loss becomes (1 - w) * task loss + w * KL(teacher || network), the
     # teacher (a model file or shipped name, same network config) scoring the same augmented batch.
@@ -295,6 +295,28 @@ def _same_network(path: Path, mcfg: ModelConfig, meta: ShardMeta) -> PointTransf
     return loaded.model
 
 
+# What a start from weights may change: the output (another task's classes, or the regression head).
+HEAD_FIELDS = ("n_classes", "head")
+
+
+def start_state(path: Path, mcfg: ModelConfig, meta: ShardMeta, model: nn.Module) -> dict[str, torch.Tensor]:
+    """The state dict a run starts from: the whole network of a model file with this run's configuration, or,
+    where only its output differs (HEAD_FIELDS), every tensor but the output layer's, which keeps its fresh
+    initialisation (a body trained on one task, fine-tuned for another)."""
+    loaded = load_model(path, feature_names=list(meta.feature_names))
+    theirs, ours = loaded.config.to_dict(), mcfg.to_dict()
+    body = lambda d: {k: v for k, v in d.items() if k not in HEAD_FIELDS}  # noqa: E731
+    if body(theirs) != body(ours):
+        raise FactError("has another network configuration than this run", path)
+    if theirs == ours and loaded.task != meta.task:
+        raise FactError(f"weights are for the {loaded.task!r} task, not {meta.task!r}", path)
+    state, fresh = dict(model.state_dict()), model.state_dict()
+    for name, t in loaded.model.state_dict().items():
+        if name in fresh and fresh[name].shape == t.shape:
+            state[name] = t
+    return state
+
+
 def train(
     config: TrainConfig, on_epoch_end: Callable[[int, dict], None] | None = None, *, distributed_run: bool = False
 ) -> dict[str, Any]:
@@ -337,7 +359,7 @@ def _train(
 
     model = build_model(mcfg).to(device)
     if config.init_from is not None:
-        model.load_state_dict(_same_network(config.init_from, mcfg, meta).state_dict())
+        model.load_state_dict(start_state(config.init_from, mcfg, meta, model))
     if config.normalize_inputs and config.init_from is None:  # a start from weights keeps their input stats
         model.set_input_stats(*(torch.from_numpy(a) for a in input_stats(train_ds, mcfg.coords_in_input)))
     stepped: nn.Module = model  # what the optimiser steps through: the network, or its DistributedDataParallel

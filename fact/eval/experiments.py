@@ -1,0 +1,356 @@
+"""The paper's experiments on the project's data, FACT beside its baselines on the same pairs (`fact eval` with no
+scenes; the tables and figures: fact.eval.tables, fact.eval.report).
+
+Sets (recipes simulated into the scene cache; with ``quick`` each truncated to a few scans):
+- registered: the held-out drives of `make eval` (scenes/eval/*.yaml and the demo), each edge at its GICP estimate;
+- errors: the held-out errors-of-every-class drives (scenes/eval/errors, first draws);
+- validation: scenes/eval/validation, never scored: CorAl's settings and every classical method's thresholds are
+  tuned on these, so that each baseline is at its best without seeing the test pairs;
+- synthetic: pairs of the registered and errors drives at their true transform and perturbed by CorAl's levels
+  (the paper's Table 1), and likewise on the validation drives;
+- real: errors of every class injected into the real pairs of scenes/real (fact.eval.probe).
+
+A row is one (pair, transform): its truth and every method's measurement (FACT's probabilities, the regression
+network's epsilon, CorAl's features at the settings asked, the registration residuals and whole-cloud distances).
+Rows are kept per scene in WORK/rows (JSON lines, keyed by what made them), so an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from fact.baselines.coral import RADIUS_BOUNDS_M, REJECT_SHARES, CoralSettings, grid_features
+from fact.errors import FactError, InsufficientOverlap
+from fact.geometry import SYNTHETIC_LEVELS, epsilon, pcr_class, relative, synthetic_perturbation
+from fact.io.scene import Scene, load_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+TABLE1_LEVELS = (1, 3)  # (theta, e_d) = (0.01, 0.1) and (0.03, 0.3): the paper's Table 1
+CORAL_POINTS = 3000  # points per cloud whose CorAl neighbourhoods are measured (the default's 6000 halved: time)
+
+
+@dataclass(frozen=True)
+class RealPair:
+    """A real pair the user trusts (scenes/real): files, transform and sensor preset."""
+
+    name: str
+    target: str
+    source: str
+    transform: str
+    sensor: str
+
+
+REAL_PAIRS = (
+    RealPair("hdl32_pair", "scenes/real/hdl32_pair/target.ply", "scenes/real/hdl32_pair/source.ply",
+             "scenes/real/hdl32_pair/T_target_source.txt", "hdl32"),
+    RealPair("os128_street", "scenes/real/os128_street/scan_0.ply", "scenes/real/os128_street/scan_1.ply",
+             "scenes/real/os128_street/T_0_1.txt", "os128"),
+)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What one evaluation measures: the recipes of each set and how much of each."""
+
+    registered: tuple[str, ...]
+    errors: tuple[str, ...]
+    validation: tuple[str, ...]
+    n_scans: int | None = None  # recipes truncated to this many scans (None: as written)
+    edges_per_scene: int = 80  # a seeded subset of each scene's edges
+    synthetic_per_scene: int = 20  # pairs of each scene measured at levels 0 and TABLE1_LEVELS
+    real_per_class: int = 20  # injected errors of each class per real pair
+    repair_budget: int = 20  # edges reviewed in each order of the review-budget curve
+    repair_scene: str | None = "factviz/demo.yaml"
+    seed: int = 0
+
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:10]
+
+
+def _recipes(folder: str, exclude: tuple[str, ...] = ()) -> tuple[str, ...]:
+    paths = sorted((ROOT / folder).glob("*.yaml"))
+    return tuple(str(p.relative_to(ROOT)) for p in paths if not p.name.startswith(exclude))
+
+
+def full_plan() -> Plan:
+    return Plan(registered=(*_recipes("scenes/eval"), "factviz/demo.yaml"),
+                errors=_recipes("scenes/eval/errors", exclude=("confirm_", "third_")),
+                validation=_recipes("scenes/eval/validation"))  # fmt: skip
+
+
+def quick_plan() -> Plan:
+    """Small subsets of every set (minutes on 2 cores): for checking that every table is produced."""
+    full = full_plan()
+    return Plan(registered=full.registered[:2], errors=full.errors[:2], validation=full.validation[:2], n_scans=8,
+                edges_per_scene=5, synthetic_per_scene=3, real_per_class=2, repair_budget=3,
+                repair_scene=full.errors[0])  # fmt: skip
+
+
+# ---- scenes ------------------------------------------------------------------------------------------------
+def scene_root(recipe: str, n_scans: int | None, work: Path, cache: Path | None = None) -> Path:
+    """The simulated scene of a recipe (cached); truncated to n_scans through a copy of the recipe in WORK."""
+    from fact.sim.cache import cached_scene
+
+    path = ROOT / recipe
+    if n_scans is not None:
+        doc = yaml.safe_load(path.read_text())
+        doc["name"] = f"{doc['name']}-first{n_scans}"
+        doc["drive"]["n_scans"] = min(int(doc["drive"]["n_scans"]), n_scans)
+        path = work / "recipes" / f"{Path(recipe).stem}-first{n_scans}.yaml"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return cached_scene(path, cache)
+
+
+# ---- measuring rows ----------------------------------------------------------------------------------------
+@dataclass
+class Models:
+    """The models every row is measured with (a Predictor each; None: not measured)."""
+
+    pcr: object
+    regression: object | None = None
+    synthetic: object | None = None
+
+    def ids(self) -> dict[str, str | None]:
+        return {k: (None if p is None else p.model_id) for k, p in vars(self).items()}
+
+
+@dataclass(frozen=True)
+class Item:
+    """One (pair, transform) to measure: an edge at its estimate, or a pair at a synthetic level."""
+
+    key: str
+    target: int
+    source: int
+    kind: str  # "edge" or "synthetic"
+    edge_kind: str = ""
+    level: int = 0
+    T: tuple = field(default=(), compare=False)
+
+
+_JOB: dict = {}
+
+
+def scene_items(scene: Scene, plan: Plan, rng_seed: int, synthetic: bool) -> list[Item]:
+    """A seeded subset of the scene's edges at their estimates and, with ``synthetic``, pairs of that subset at
+    their true transform perturbed to level 0 and each of TABLE1_LEVELS."""
+    rng = np.random.default_rng(rng_seed)
+    order = rng.permutation(len(scene.edges))
+    items = []
+    for k in sorted(order[: plan.edges_per_scene]):
+        e = scene.edges[k]
+        items.append(Item(f"edge:{e.target}-{e.source}:{e.kind}", e.target, e.source, "edge", e.kind,
+                          T=tuple(np.asarray(e.T).ravel())))  # fmt: skip
+    if synthetic and scene.gt_poses is not None:
+        for k in sorted(order[: plan.synthetic_per_scene]):
+            e = scene.edges[k]
+            T_true = relative(scene.gt_poses[e.target], scene.gt_poses[e.source])
+            for level in (0, *TABLE1_LEVELS):
+                T = T_true @ synthetic_perturbation(*SYNTHETIC_LEVELS[level], rng)
+                items.append(Item(f"synthetic:{e.target}-{e.source}:{level}", e.target, e.source, "synthetic",
+                                  e.kind, level, tuple(T.ravel())))  # fmt: skip
+    return items
+
+
+def _features(predictor, target, source, T, sensor):
+    """A predictor's features of the pair (one thread), or None where the pair cannot be scored."""
+    try:
+        return predictor.features(target, source, T, sensor, workers=1)
+    except (InsufficientOverlap, FactError):
+        return None
+
+
+def measure_item(item: Item) -> dict:
+    """Every measurement of one item (runs in a worker; the scene and models in _JOB)."""
+    import torch
+
+    from fact.baselines.cloud_metrics import cloud_distances
+    from fact.baselines.residuals import residuals
+    from fact.learn.infer import regressed_epsilon
+    from fact.mapping.registration import crop_range
+
+    torch.set_num_threads(1)
+    scene, models, coral = _JOB["scene"], _JOB["models"], _JOB["coral"]
+    target, source = scene.scans[item.target].points, scene.scans[item.source].points
+    T = np.asarray(item.T, np.float64).reshape(4, 4)
+    T_true = relative(scene.gt_poses[item.target], scene.gt_poses[item.source])
+    eps = float(epsilon(source, T_true, T))
+    row = {"key": item.key, "kind": item.kind, "edge_kind": item.edge_kind, "pair": [item.target, item.source],
+           "sensor": scene.sensor.name, "epsilon_m": eps, "true_class": int(pcr_class(eps))}  # fmt: skip
+    if item.kind == "synthetic":
+        row["level"] = item.level
+    fact_models = [("pcr", models.pcr), ("regression", models.regression)] if item.kind == "edge" else []
+    if item.kind == "synthetic" and models.synthetic is not None:
+        fact_models = [("synthetic", models.synthetic)]
+    feats: dict[str, object] = {}
+    for name, predictor in fact_models:
+        if predictor is None:
+            continue
+        options = json.dumps(predictor.feature_options, sort_keys=True)
+        if options not in feats:
+            feats[options] = _features(predictor, target, source, T, scene.sensor)
+        f = feats[options]
+        if f is None:
+            row[name] = None
+        elif name == "regression":
+            row[name] = float(regressed_epsilon(predictor.loaded, f.coords[None], f.features[None], predictor.seed)[0])
+        else:
+            row[name] = [float(p) for p in predictor.pair_probabilities([f])[0]]
+    try:
+        grid = grid_features(target, source, T, scene.sensor, *coral, max_points=CORAL_POINTS)
+        row["coral"] = {k: [c.h_joint, c.h_sep, c.overlap_share, c.enough_overlap] for k, c in grid.items()}
+    except FactError:
+        row["coral"] = None
+    if item.kind == "edge":
+        tgt, src = crop_range(target[:, :3], scene.sensor), crop_range(source[:, :3], scene.sensor)
+        r = residuals(tgt, src, T)
+        d = cloud_distances(tgt, src, T, sinkhorn_points=1000)
+        row.update(fitness=r.fitness, point_rmse=r.point_rmse, plane_rmse=r.plane_rmse, gicp_rmse=r.gicp_rmse,
+                   chamfer_m=d.chamfer_m, hausdorff_m=d.hausdorff_m, sinkhorn=d.sinkhorn)  # fmt: skip
+    return json.loads(json.dumps(row, default=float).replace("Infinity", "null").replace("NaN", "null"))
+
+
+def _rows_path(work: Path, set_name: str, scene: Scene, tag: str) -> Path:
+    return work / "rows" / f"{set_name}-{scene.name}-{tag}.jsonl"
+
+
+def measure_scene(root: Path, set_name: str, plan: Plan, models: Models, coral: tuple, work: Path,
+                  workers: int = 2, progress: bool = True) -> list[dict]:  # fmt: skip
+    """The rows of one scene (resumed from WORK/rows: a row already there is not measured again)."""
+    scene = load_scene(root)
+    if scene.gt_poses is None:
+        raise FactError("scene has no ground truth to evaluate against", root)
+    tag = hashlib.sha256(json.dumps([plan.digest(), models.ids(), coral], sort_keys=True).encode()).hexdigest()[:10]
+    path = _rows_path(work, set_name, scene, tag)
+    done = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+                done[r["key"]] = r
+            except (json.JSONDecodeError, KeyError):  # a line cut by a kill: measured again
+                continue
+    seed = int.from_bytes(hashlib.sha256(f"{plan.seed}:{scene.name}".encode()).digest()[:4], "little")
+    items = [it for it in scene_items(scene, plan, seed, synthetic=True) if it.key not in done]
+    if items:
+        for p in (models.pcr, models.regression, models.synthetic):
+            if p is not None:
+                p.ready()  # loaded before the fork: workers inherit the models
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _JOB.update(scene=scene, models=models, coral=coral)
+        ctx = multiprocessing.get_context("fork")
+        with open(path, "a") as fh, ProcessPoolExecutor(max(1, workers), mp_context=ctx) as ex:
+            for row in tqdm(ex.map(measure_item, items), total=len(items), desc=f"{set_name} {scene.name}",
+                            unit="pair", disable=not progress):  # fmt: skip
+                fh.write(json.dumps(row) + "\n")
+                fh.flush()
+                done[row["key"]] = row
+        _JOB.clear()
+    keys = [it.key for it in scene_items(scene, plan, seed, synthetic=True)]
+    return [{**done[k], "set": set_name, "scene": scene.name} for k in keys if k in done]
+
+
+def coral_grid(settings: list[str] | None = None) -> tuple:
+    """(radius bounds, reject shares) to measure: the whole grid, or those of the named settings."""
+    if settings is None:
+        return (RADIUS_BOUNDS_M, REJECT_SHARES)
+    picked = [CoralSettings(*_parse_setting(s)) for s in settings]
+    return (tuple(sorted({(s.r_min_m, s.r_max_m) for s in picked})), tuple(sorted({s.reject_share for s in picked})))
+
+
+def _parse_setting(name: str) -> tuple[float, float, float]:
+    r, q = name.split("_q")
+    lo, hi = r[1:].split("-")
+    return float(lo), float(hi), float(q)
+
+
+def default_workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+# ---- the whole evaluation ------------------------------------------------------------------------------------
+def probe_real(pair: RealPair, plan: Plan, predictor, work: Path, progress: bool = True) -> dict:
+    """fact.eval.probe on one real pair with every baseline (cross-validated on its pairs); cached in WORK."""
+    from fact.eval.probe import probe_pair
+    from fact.io.pointcloud import read_scan
+    from fact.io.transform import read_transform
+    from fact.sensors import get_sensor
+
+    path = work / "real" / f"{pair.name}-{predictor.model_id}-{plan.real_per_class}-{plan.seed}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    doc = probe_pair(read_scan(ROOT / pair.target).points, read_scan(ROOT / pair.source).points,
+                     read_transform(ROOT / pair.transform), get_sensor(pair.sensor), predictor.ready(),
+                     per_class=plan.real_per_class, seed=plan.seed, baselines=True, progress=progress)  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc))
+    return doc
+
+
+def run_experiments(plan: Plan, models: Models, work: Path, *, cache: Path | None = None,
+                    workers: int | None = None, progress: bool = True, log=print) -> dict:  # fmt: skip
+    """Measure every set of the plan and compute the report's tables (a JSON-ready dict)."""
+    import time
+
+    from fact.eval import tables
+
+    workers = workers or default_workers()
+    seconds, t0 = {}, time.perf_counter()
+
+    def measured(set_name: str, recipes: tuple[str, ...], coral: tuple) -> list[dict]:
+        t, rows = time.perf_counter(), []
+        for recipe in recipes:
+            log(f"{set_name}: {recipe}")
+            root = scene_root(recipe, plan.n_scans, work, cache)
+            rows += measure_scene(root, set_name, plan, models, coral, work, workers, progress)
+        seconds[set_name] = round(time.perf_counter() - t, 1)
+        return rows
+
+    val = measured("validation", plan.validation, coral_grid())
+    tuned = tables.tuned_settings(val, TABLE1_LEVELS)
+    test_coral = coral_grid(sorted({t["setting"] for t in tuned.values()})) if tuned else coral_grid()
+    test = measured("registered", plan.registered, test_coral) + measured("errors", plan.errors, test_coral)
+    t = time.perf_counter()
+    real = {p.name: probe_real(p, plan, models.pcr, work, progress) for p in REAL_PAIRS}
+    seconds["real"] = round(time.perf_counter() - t, 1)
+
+    five = {}
+    for name, rows in (("registered", [r for r in test if r["set"] == "registered"]),
+                       ("errors", [r for r in test if r["set"] == "errors"]), ("all", test)):  # fmt: skip
+        preds, chosen = tables.five_class_predictions(val, rows, tuned)
+        true = np.array([r["true_class"] for r in rows if r["kind"] == "edge"])
+        five[name] = {m: tables.method_figures(true, p) for m, p in preds.items()}
+        five["chosen"] = chosen
+    five_setting = tuned.get("five_class", {}).get("setting")
+    edge_rows = [r for r in test if r["kind"] == "edge"]
+    seconds["total"] = round(time.perf_counter() - t0, 1)
+    return {
+        "plan": asdict(plan),
+        "models": {k: None if p is None else {"name": p.name, "model_id": p.model_id} for k, p in vars(models).items()},
+        "sizes": {s: {"scenes": len({r["scene"] for r in rows}), "edges": sum(r["kind"] == "edge" for r in rows),
+                      "synthetic": sum(r["kind"] == "synthetic" for r in rows)}
+                  for s, rows in (("validation", val), ("registered", [r for r in test if r["set"] == "registered"]),
+                                  ("errors", [r for r in test if r["set"] == "errors"]))},
+        "coral_points": CORAL_POINTS,
+        "tuned": tuned,
+        "table1": tables.table1(val, test, tuned, TABLE1_LEVELS),
+        "five_class": five,
+        "collapsed_hdl64": tables.collapsed(test, "hdl64"),
+        "correlation": {"errors": tables.correlations([r for r in test if r["set"] == "errors"], five_setting),
+                        "all": tables.correlations(test, five_setting)},
+        "cloud_metrics": [{k: r.get(k) for k in ("epsilon_m", "true_class", "chamfer_m", "hausdorff_m", "sinkhorn",
+                                                  "set")} for r in edge_rows],
+        "real": {name: {k: d[k] for k in ("model", "model_id", "sensor", "per_class", "metrics", "classical",
+                                          "baselines") if k in d} for name, d in real.items()},
+        "seconds": seconds,
+    }  # fmt: skip
