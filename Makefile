@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 CACHE ?= $(or $(FACT_CACHE),$(HOME)/.cache/fact)
 DEMO_SCENE := $(CACHE)/scenes/demo
 
-.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer eval-repair load-viewer
+.PHONY: install demo test test-browser test-slow lint browser-deps clean-cache system-deps eval bench-viewer eval-repair load-viewer evaluation
 
 # libusb-1.0-0 is needed by open3d's wheel; install it when missing (Debian, as root).
 system-deps:
@@ -92,6 +92,15 @@ load-viewer: $(STAMP) browser-deps
 eval-repair: $(STAMP)
 	$(VENV)/bin/factviz eval-repair "$$($(VENV)/bin/factviz demo --no-viewer --cache $(CACHE) | sed -n 's/^demo scene ready: //p')" \
 	  --out reports/repair $(EVAL_REPAIR_ARGS)
+
+# The paper's experiments, FACT beside CorAl, the registration residuals and the whole-cloud metrics on the same
+# pairs (`fact eval` with no scenes; measurements kept in the cache, so a rerun resumes): the demo's review-budget
+# curve with the baselines' orders first, then reports/EVALUATION.md and reports/evaluation/ (figures, JSON).
+# `make evaluation EVALUATION_ARGS=--quick` on small subsets (minutes).
+evaluation: $(STAMP)
+	$(VENV)/bin/factviz eval-repair "$$($(VENV)/bin/factviz demo --no-viewer --cache $(CACHE) | sed -n 's/^demo scene ready: //p')" \
+	  --out reports/repair
+	$(VENV)/bin/fact eval --out reports --repair reports/repair/demo.json --notes reports/evaluation_notes.md $(EVALUATION_ARGS)
 
 clean-cache:
 	rm -rf $(CACHE)/scenes

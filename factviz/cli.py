@@ -95,7 +95,8 @@ def eval_repair_cmd(
     seed: int = typer.Option(0, "--seed", help="seed of the random order"),
 ) -> None:
     """Measure the product's repair against ground truth: fix every flagged edge (vs the ground-truth
-    replacement), detection of bad edges, and ATE against edges reviewed in four orders."""
+    replacement), detection of bad edges, and ATE against edges reviewed in six orders: the queue's, FACT's, CorAl's,
+    ICP fitness's, random and the oracle's."""
     from fact.predict import Predictor
     from factviz.eval_repair import evaluate, load_for_eval, review_factory, summary_lines, write_report
 

@@ -6,8 +6,10 @@ Three measurements on one scene with ground truth, each from the untouched revie
 - detection: recall and precision of the queue's flag (FACT or the graph's evidence) and of FACT's class alone
   for edges whose true error is >= 0.25 m;
 - the review-budget curve: ATE against the number of edges reviewed one at a time by the product
-  (``propose_repair``, applied when it is better, Review._improves), in four orders: the queue's (FACT and the graph's
-  evidence), FACT alone (P(>= I3), then expected error), random (seeded) and the oracle's (true error).
+  (``propose_repair``, applied when it is better, Review._improves), in six orders: the queue's (FACT and the graph's
+  evidence), FACT alone (P(>= I3), then expected error), the classical baselines' (CorAl's entropy gain, highest
+  first; ICP fitness, lowest first; both measured once on the edges as the map has them), random (seeded) and the
+  oracle's (true error).
 
 Ground truth only scores (DESIGN.md): the review, its queue and its repairs never see it; the oracle order and
 the ground-truth replacement read it as the references they are. A repair's result is reused where its inputs
@@ -33,12 +35,14 @@ from fact.io.scene import Scene
 from fact.mapping.trajectory import ate
 from factviz.review import Proposal, Review, solve_map
 
-Order = Literal["queue", "fact", "random", "oracle"]
-ORDERS: tuple[Order, ...] = ("queue", "fact", "random", "oracle")
+Order = Literal["queue", "fact", "coral", "fitness", "random", "oracle"]
+ORDERS: tuple[Order, ...] = ("queue", "fact", "coral", "fitness", "random", "oracle")
+BASELINE_ORDERS = ("coral", "fitness")  # the classical scores' queues: the highest entropy gain, the lowest fitness
 BAD_M = CLASS_BOUNDS_M[BAD_CLASS - 1]  # 0.25 m: a bad edge
 ATE_FLOOR_M = 1e-3  # an ATE below this is no error: no ratio is formed over it
 IMPLIED_KEY_M = 1e-6  # the map-implied pose enters the repair key rounded to this (metres; rotation entries alike)
-COLOURS = {"queue": (31, 119, 180), "fact": (255, 127, 14), "random": (140, 140, 140), "oracle": (44, 160, 44)}
+COLOURS = {"queue": (31, 119, 180), "fact": (255, 127, 14), "coral": (214, 39, 40), "fitness": (148, 103, 189),
+           "random": (140, 140, 140), "oracle": (44, 160, 44)}  # fmt: skip
 
 Log = Callable[[str], None]
 
@@ -174,8 +178,33 @@ def detection(review: Review, true_eps: list[float]) -> dict:
 
 
 # ---- 3. the review-budget curve --------------------------------------------------------------------
-def _ordered(review: Review, order: Order, true_eps: list[float], perm: list[int]) -> list[int]:
+def baseline_scores(scene: Scene, log: Log = _quiet) -> dict[str, list[float]]:
+    """Per edge at its estimate, the scores the classical orders sort by, each growing with the misalignment:
+    CorAl's entropy gain and the negative ICP fitness (a pair too thin to measure: the worst)."""
+    from fact.baselines.classical import worst_where_missing
+    from fact.baselines.coral import CoralSettings, coral_features
+    from fact.baselines.residuals import residuals
+    from fact.mapping.registration import crop_range
+
+    gain, fitness = [], []
+    for k, e in enumerate(scene.edges):
+        tgt, src = scene.scans[e.target].points, scene.scans[e.source].points
+        try:
+            gain.append(coral_features(tgt, src, e.T, scene.sensor, CoralSettings(max_points=3000)).gain)
+        except FactError:
+            gain.append(float("nan"))
+        fitness.append(
+            residuals(crop_range(tgt[:, :3], scene.sensor), crop_range(src[:, :3], scene.sensor), e.T).fitness
+        )
+        if k % 50 == 49:
+            log(f"baseline scores: {k + 1}/{len(scene.edges)} edges")
+    return {"coral": worst_where_missing(gain).tolist(), "fitness": (-np.asarray(fitness)).tolist()}
+
+
+def _ordered(review: Review, order: Order, true_eps: list[float], perm: list[int], scores: dict) -> list[int]:
     """Every edge in the order's sequence, now (the queue recomputed after each change)."""
+    if order in BASELINE_ORDERS:
+        return sorted(range(len(review)), key=lambda k: scores[order][k], reverse=True)
     if order == "queue":
         return review.queue(reviewed=False)
     if order == "fact":
@@ -191,14 +220,14 @@ def _ordered(review: Review, order: Order, true_eps: list[float], perm: list[int
 
 
 def budget_curve(review: Review, order: Order, budget: int, cache: RepairCache, true_eps: list[float], *,
-                 seed: int = 0, log: Log = _quiet) -> dict:  # fmt: skip
+                 seed: int = 0, scores: dict | None = None, log: Log = _quiet) -> dict:  # fmt: skip
     """ATE after each of ``budget`` edges reviewed in ``order`` (budget + 1 points; flat once none is left)."""
     perm = [int(k) for k in np.random.default_rng(seed).permutation(len(review))]
     done: set[int] = set()
     rmse, mx, steps = [ate_of(review)["rmse"]], [ate_of(review)["max"]], []
     t = time.perf_counter()
     for n in range(budget):
-        k = next((k for k in _ordered(review, order, true_eps, perm) if k not in done), None)
+        k = next((k for k in _ordered(review, order, true_eps, perm, scores or {}) if k not in done), None)
         if k is None:
             break
         done.add(k)
@@ -243,8 +272,9 @@ def evaluate(review_of: Callable[[], Review], *, budget: int = 20, seed: int = 0
     det = detection(review, true_eps)
     fixes = fix_all(review, log)
     cache, curves = RepairCache(), {}
+    scores = baseline_scores(scene, log) if set(orders) & set(BASELINE_ORDERS) else {}
     for order in orders:
-        curves[order] = budget_curve(review_of(), order, budget, cache, true_eps, seed=seed, log=log)
+        curves[order] = budget_curve(review_of(), order, budget, cache, true_eps, seed=seed, scores=scores, log=log)
     before, gt = fixes["before"]["rmse"], fixes["gt"]["rmse"]
     for c in curves.values():
         c["shape"] = _shape(c["ate_rmse"], before, gt)

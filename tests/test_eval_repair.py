@@ -76,6 +76,8 @@ def test_the_budget_curves(doc):
     assert oracle["ate_rmse"][-1] < 0.05 and oracle["shape"]["edges_to_90pct_gap"] == 2
     for name in ("queue", "fact"):  # both bad edges first: the same end as the oracle's, from the same repairs
         assert cv["orders"][name]["ate_rmse"][-1] == pytest.approx(oracle["ate_rmse"][-1], abs=1e-6)
+    for name in ("coral", "fitness"):  # 8 m and 5 m off: the classical scores see them too, and put them first
+        assert sorted(s["edge"] for s in cv["orders"][name]["steps"]) == [[0, 1], [2, 3]]
     assert cv["cache"]["reused"] >= 4  # queue, FACT and oracle share the two repairs (their inputs are the same)
 
 

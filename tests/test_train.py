@@ -193,6 +193,21 @@ def test_init_from_another_head_takes_the_body_and_a_fresh_output(toy, tmp_path)
     same = {k for k, p in got.items() if first[k].shape == p.shape and torch.equal(first[k], p)}
     assert len(same) == len(got) - 2  # all but the output layer's weight and bias
     assert {k for k in got if k not in same} == {k for k in got if got[k].shape != first[k].shape}
+    from fact.learn.infer import TTA_DRAWS, regressed_epsilon  # the regression head's epsilon, as the network gives it
+
+    reg = load_model(tmp_path / "r" / "model.pt", feature_names=list(TOY_FEATURES))
+    rng = np.random.default_rng(0)
+    coords, feats = rng.normal(size=(3, 128, 3)).astype(np.float32), rng.normal(size=(3, 128, 8)).astype(np.float32)
+    with torch.no_grad():
+        direct = reg.model(torch.from_numpy(coords), torch.from_numpy(feats)).numpy()
+    assert regressed_epsilon(reg, coords, feats) == pytest.approx(direct, rel=1e-5) and (direct > 0).all()
+    coords2, feats2 = np.concatenate([coords, coords], 1), np.concatenate([feats, feats], 1)  # 256 points: 4 draws
+    gen, draws = torch.Generator().manual_seed(0), []
+    with torch.no_grad():
+        for _ in range(TTA_DRAWS):
+            idx = torch.randperm(256, generator=gen)[:128]
+            draws.append(reg.model(torch.from_numpy(coords2)[:, idx], torch.from_numpy(feats2)[:, idx]).numpy())
+    assert regressed_epsilon(reg, coords2, feats2) == pytest.approx(np.mean(draws, 0), rel=1e-5)
 
 
 def test_distillation_keeps_the_network_near_its_teacher(toy, tmp_path):

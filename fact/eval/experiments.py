@@ -66,11 +66,9 @@ class Plan:
     errors: tuple[str, ...]
     validation: tuple[str, ...]
     n_scans: int | None = None  # recipes truncated to this many scans (None: as written)
-    edges_per_scene: int = 80  # a seeded subset of each scene's edges
-    synthetic_per_scene: int = 20  # pairs of each scene measured at levels 0 and TABLE1_LEVELS
-    real_per_class: int = 20  # injected errors of each class per real pair
-    repair_budget: int = 20  # edges reviewed in each order of the review-budget curve
-    repair_scene: str | None = "factviz/demo.yaml"
+    edges_per_scene: int = 30  # a seeded subset of each scene's edges
+    synthetic_per_scene: int = 8  # pairs of each scene measured at levels 0 and TABLE1_LEVELS
+    real_per_class: int = 10  # injected errors of each class per real pair
     seed: int = 0
 
     def digest(self) -> str:
@@ -92,8 +90,7 @@ def quick_plan() -> Plan:
     """Small subsets of every set (minutes on 2 cores): for checking that every table is produced."""
     full = full_plan()
     return Plan(registered=full.registered[:2], errors=full.errors[:2], validation=full.validation[:2], n_scans=8,
-                edges_per_scene=5, synthetic_per_scene=3, real_per_class=2, repair_budget=3,
-                repair_scene=full.errors[0])  # fmt: skip
+                edges_per_scene=5, synthetic_per_scene=3, real_per_class=2)  # fmt: skip
 
 
 # ---- scenes ------------------------------------------------------------------------------------------------
@@ -170,42 +167,30 @@ def _features(predictor, target, source, T, sensor):
         return None
 
 
-def measure_item(item: Item) -> dict:
-    """Every measurement of one item (runs in a worker; the scene and models in _JOB)."""
-    import torch
+def _json_safe(row: dict) -> dict:
+    """Infinities and NaN (no inlier, no overlap) as null."""
+    return json.loads(json.dumps(row, default=float).replace("Infinity", "null").replace("NaN", "null"))
 
+
+def _pair(item: Item) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    scene = _JOB["scene"]
+    T = np.asarray(item.T, np.float64).reshape(4, 4)
+    return scene.scans[item.target].points, scene.scans[item.source].points, T
+
+
+def measure_baselines(item: Item) -> dict:
+    """The item's truth and every baseline's measurement (runs in a worker; the scene and CorAl grid in _JOB)."""
     from fact.baselines.cloud_metrics import cloud_distances
     from fact.baselines.residuals import residuals
-    from fact.learn.infer import regressed_epsilon
     from fact.mapping.registration import crop_range
 
-    torch.set_num_threads(1)
-    scene, models, coral = _JOB["scene"], _JOB["models"], _JOB["coral"]
-    target, source = scene.scans[item.target].points, scene.scans[item.source].points
-    T = np.asarray(item.T, np.float64).reshape(4, 4)
-    T_true = relative(scene.gt_poses[item.target], scene.gt_poses[item.source])
-    eps = float(epsilon(source, T_true, T))
+    scene, coral = _JOB["scene"], _JOB["coral"]
+    target, source, T = _pair(item)
+    eps = float(epsilon(source, relative(scene.gt_poses[item.target], scene.gt_poses[item.source]), T))
     row = {"key": item.key, "kind": item.kind, "edge_kind": item.edge_kind, "pair": [item.target, item.source],
            "sensor": scene.sensor.name, "epsilon_m": eps, "true_class": int(pcr_class(eps))}  # fmt: skip
     if item.kind == "synthetic":
         row["level"] = item.level
-    fact_models = [("pcr", models.pcr), ("regression", models.regression)] if item.kind == "edge" else []
-    if item.kind == "synthetic" and models.synthetic is not None:
-        fact_models = [("synthetic", models.synthetic)]
-    feats: dict[str, object] = {}
-    for name, predictor in fact_models:
-        if predictor is None:
-            continue
-        options = json.dumps(predictor.feature_options, sort_keys=True)
-        if options not in feats:
-            feats[options] = _features(predictor, target, source, T, scene.sensor)
-        f = feats[options]
-        if f is None:
-            row[name] = None
-        elif name == "regression":
-            row[name] = float(regressed_epsilon(predictor.loaded, f.coords[None], f.features[None], predictor.seed)[0])
-        else:
-            row[name] = [float(p) for p in predictor.pair_probabilities([f])[0]]
     try:
         grid = grid_features(target, source, T, scene.sensor, *coral, max_points=CORAL_POINTS)
         row["coral"] = {k: [c.h_joint, c.h_sep, c.overlap_share, c.enough_overlap] for k, c in grid.items()}
@@ -217,47 +202,96 @@ def measure_item(item: Item) -> dict:
         d = cloud_distances(tgt, src, T, sinkhorn_points=1000)
         row.update(fitness=r.fitness, point_rmse=r.point_rmse, plane_rmse=r.plane_rmse, gicp_rmse=r.gicp_rmse,
                    chamfer_m=d.chamfer_m, hausdorff_m=d.hausdorff_m, sinkhorn=d.sinkhorn)  # fmt: skip
-    return json.loads(json.dumps(row, default=float).replace("Infinity", "null").replace("NaN", "null"))
+    return _json_safe(row)
 
 
-def _rows_path(work: Path, set_name: str, scene: Scene, tag: str) -> Path:
-    return work / "rows" / f"{set_name}-{scene.name}-{tag}.jsonl"
+# Which model scores which items: the five-class ones the edges, the ten-level one the synthetic pairs.
+SCORED_KIND = {"pcr": "edge", "regression": "edge", "synthetic": "synthetic"}
 
 
-def measure_scene(root: Path, set_name: str, plan: Plan, models: Models, coral: tuple, work: Path,
-                  workers: int = 2, progress: bool = True) -> list[dict]:  # fmt: skip
-    """The rows of one scene (resumed from WORK/rows: a row already there is not measured again)."""
-    scene = load_scene(root)
-    if scene.gt_poses is None:
-        raise FactError("scene has no ground truth to evaluate against", root)
-    tag = hashlib.sha256(json.dumps([plan.digest(), models.ids(), coral], sort_keys=True).encode()).hexdigest()[:10]
-    path = _rows_path(work, set_name, scene, tag)
+def model_outputs(item: Item) -> dict:
+    """{"key", name: output} of every model _JOB["models"] names (one feature extraction: they share their feature
+    settings): probabilities, the regressed epsilon, or None where the pair cannot be scored (runs in a worker)."""
+    import torch
+
+    from fact.learn.infer import regressed_epsilon
+
+    torch.set_num_threads(1)
+    group = _JOB["models"]
+    f = _features(group[0][1], *_pair(item), _JOB["scene"].sensor)
+    row = {"key": item.key}
+    for name, predictor in group:
+        if f is None:
+            row[name] = None
+        elif predictor.loaded.config.head == "regression":
+            row[name] = float(regressed_epsilon(predictor.loaded, f.coords[None], f.features[None], predictor.seed)[0])
+        else:
+            row[name] = [float(p) for p in predictor.pair_probabilities([f])[0]]
+    return row
+
+
+def _read_rows(path: Path) -> dict[str, dict]:
+    """The rows of a JSON-lines file by key (a line cut by a kill is dropped: measured again)."""
     done = {}
     if path.is_file():
         for line in path.read_text().splitlines():
             try:
                 r = json.loads(line)
                 done[r["key"]] = r
-            except (json.JSONDecodeError, KeyError):  # a line cut by a kill: measured again
+            except (json.JSONDecodeError, KeyError):
                 continue
-    seed = int.from_bytes(hashlib.sha256(f"{plan.seed}:{scene.name}".encode()).digest()[:4], "little")
-    items = [it for it in scene_items(scene, plan, seed, synthetic=True) if it.key not in done]
-    if items:
-        for p in (models.pcr, models.regression, models.synthetic):
-            if p is not None:
-                p.ready()  # loaded before the fork: workers inherit the models
+    return done
+
+
+def _measured(path: Path, items: list[Item], job, what: str, workers: int, progress: bool) -> dict[str, dict]:
+    """job(item) of every item not yet in the file at ``path``, appended to it as it comes; all rows by key."""
+    done = _read_rows(path)
+    todo = [it for it in items if it.key not in done]
+    if todo:
         path.parent.mkdir(parents=True, exist_ok=True)
-        _JOB.update(scene=scene, models=models, coral=coral)
-        ctx = multiprocessing.get_context("fork")
+        ctx = multiprocessing.get_context("fork")  # workers inherit the scene and the loaded models
         with open(path, "a") as fh, ProcessPoolExecutor(max(1, workers), mp_context=ctx) as ex:
-            for row in tqdm(ex.map(measure_item, items), total=len(items), desc=f"{set_name} {scene.name}",
-                            unit="pair", disable=not progress):  # fmt: skip
+            for row in tqdm(ex.map(job, todo), total=len(todo), desc=what, unit="pair", disable=not progress):
                 fh.write(json.dumps(row) + "\n")
                 fh.flush()
                 done[row["key"]] = row
+    return done
+
+
+def _tag(*parts) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def measure_scene(root: Path, set_name: str, plan: Plan, models: Models, coral: tuple, work: Path,
+                  workers: int = 2, progress: bool = True) -> list[dict]:  # fmt: skip
+    """The rows of one scene. The baselines' measurements and each model's outputs are kept apart in WORK/rows
+    (by plan and CorAl grid, by model id), so a new model is measured alone and an interrupted run resumes."""
+    scene = load_scene(root)
+    if scene.gt_poses is None:
+        raise FactError("scene has no ground truth to evaluate against", root)
+    seed = int.from_bytes(hashlib.sha256(f"{plan.seed}:{scene.name}".encode()).digest()[:4], "little")
+    items = scene_items(scene, plan, seed, synthetic=True)
+    rows_dir = work / "rows" / f"{set_name}-{scene.name}-{plan.digest()}"
+    _JOB.update(scene=scene, coral=coral)
+    try:
+        rows = _measured(rows_dir / f"baselines-{_tag(coral)}.jsonl", items, measure_baselines,
+                         f"{set_name} {scene.name}", workers, progress)  # fmt: skip
+        groups: dict[tuple, list] = {}  # models that score the same items with the same features
+        for name, predictor in vars(models).items():
+            if predictor is not None:
+                key = (SCORED_KIND[name], json.dumps(predictor.ready().feature_options, sort_keys=True))
+                groups.setdefault(key, []).append((name, predictor))
+        for (kind, _), group in groups.items():
+            _JOB["models"] = group
+            mine = [it for it in items if it.kind == kind]
+            names = "+".join(f"{n}-{p.model_id}" for n, p in group)
+            out = _measured(rows_dir / f"{names}.jsonl", mine, model_outputs, f"{set_name} {scene.name} {names}",
+                            workers, progress)  # fmt: skip
+            for k, r in out.items():
+                rows[k].update({n: r[n] for n, _ in group})
+    finally:
         _JOB.clear()
-    keys = [it.key for it in scene_items(scene, plan, seed, synthetic=True)]
-    return [{**done[k], "set": set_name, "scene": scene.name} for k in keys if k in done]
+    return [{**rows[it.key], "set": set_name, "scene": scene.name} for it in items]
 
 
 def coral_grid(settings: list[str] | None = None) -> tuple:

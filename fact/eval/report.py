@@ -32,6 +32,12 @@ def _decades(lo: float, hi: float) -> list[float]:
     return inner if inner else [lo, hi]
 
 
+def _mapping(box: tuple, lims: tuple):
+    """(u, v) in the limits (ua, va, ub, vb) -> pixels in the box (x0, y0, x1, y1), v upwards."""
+    (x0, y0, x1, y1), (ua, va, ub, vb) = box, lims
+    return lambda u, v: (x0 + (u - ua) / (ub - ua) * (x1 - x0), y1 - (v - va) / (vb - va) * (y1 - y0))
+
+
 def scatter_png(rows: list[dict], keys: list[str], path: str | Path) -> Path:
     """One log-log panel per key: the key against the true epsilon, a point per edge coloured by its set."""
     from PIL import Image, ImageDraw
@@ -53,10 +59,7 @@ def scatter_png(rows: list[dict], keys: list[str], path: str | Path) -> Path:
         lx, ly = np.log10(eps[ok]), np.log10(y[ok])
         xa, xb = lx.min() - 0.05, lx.max() + 0.05
         ya, yb = ly.min() - 0.05, ly.max() + 0.05
-
-        def at(u, v):
-            return x0 + (u - xa) / (xb - xa) * (x1 - x0), y1 - (v - ya) / (yb - ya) * (y1 - y0)
-
+        at = _mapping((x0, y0, x1, y1), (xa, ya, xb, yb))
         for u in _decades(xa, xb):
             x, _ = at(u, ya)
             d.line([x, y1, x, y1 + 4], fill="black")
@@ -100,20 +103,52 @@ def _real_table(real: dict) -> list[str]:
     return lines
 
 
-def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[dict] = ()) -> Path:
-    """OUT/EVALUATION.md, OUT/evaluation.json and the PNGs beside them; ``repair``: factviz eval-repair documents
-    (their review-budget curves with CorAl's and fitness's orders)."""
+def targets(doc: dict, repair: list[dict] = ()) -> list[dict]:
+    """The issue's targets on the simulated held-out sets: each with its figure, the goal and whether it is met."""
+    rows = []
+    t1 = doc["table1"]
+
+    def add(name: str, value: float | None, goal: str, met: bool | None) -> None:
+        rows.append({"target": name, "value": value, "goal": goal, "met": met})
+
+    for k, goal in (("1", 0.97), ("3", 0.995)):
+        v = (t1.get(k) or t1.get(int(k)) or {}).get("fact")
+        add(f"mapped FACT, level {k}", v, f">= {_pct(goal)}", None if v is None else v >= goal)
+    a = t1.get("1") or t1.get(1) or {}
+    if a.get("fact") is not None:
+        gap = a["fact"] - a["coral"]
+        add("mapped FACT over tuned CorAl, level 1", gap, ">= 15 points", gap >= 0.15)
+    f = doc["five_class"]["all"].get("fact")
+    if f:
+        for k, goal, ok in ((0, "<= 18 %", f["xi"][0] <= 0.18), (1, "<= 1 %", f["xi"][1] <= 0.01),
+                            (2, "= 0", f["xi"][2] == 0.0)):  # fmt: skip
+            add(f"xi_{k + 1} (all test edges)", f["xi"][k], goal, ok)
+    c = doc["correlation"]["all"].get("fact_class", {}).get("pearson")
+    add("Pearson correlation of FACT's class with the true class", c, ">= 0.87", None if c is None else c >= 0.87)
+    for r in repair:
+        sv = budget_saving(r["curve"]["orders"], "queue", "coral")
+        if sv:
+            add(f"fewer edges than CorAl's queue to its best ATE ({r['scene']})", sv["saving"], ">= 30 %",
+                None if sv["saving"] is None else sv["saving"] >= 0.30)  # fmt: skip
+    return rows
+
+
+def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[dict] = (), notes: str = "") -> Path:
+    """OUT/EVALUATION.md, and OUT/evaluation/ with evaluation.json and the PNGs; ``repair``: factviz eval-repair
+    documents (their review-budget curves with CorAl's and fitness's orders); ``notes``: markdown appended (why a
+    target is missed, as the people who ran it read the figures)."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(doc, indent=1))
+    figs = out / "evaluation"
+    figs.mkdir(parents=True, exist_ok=True)
+    (figs / "evaluation.json").write_text(json.dumps({**doc, "targets": targets(doc, repair)}, indent=1))
     five = doc["five_class"]
     for set_name in ("registered", "errors"):
-        for m in ("fact", "fact_regression"):
+        for m in ("fact", "fact_regression", "coral"):
             f = five.get(set_name, {}).get(m)
             if f and f["confusion"]:
-                confusion_png(np.array(f["confusion"]), out / f"confusion_{m}_{set_name}.png",
+                confusion_png(np.array(f["confusion"]), figs / f"confusion_{m}_{set_name}.png",
                               f"{METHODS[m]}: {set_name} drives, {f['n']} edges")  # fmt: skip
-    scatter_png(doc["cloud_metrics"], ["chamfer_m", "hausdorff_m", "sinkhorn"], out / "cloud_metrics.png")
+    scatter_png(doc["cloud_metrics"], ["chamfer_m", "hausdorff_m", "sinkhorn"], figs / "cloud_metrics.png")
     p, s = doc["plan"], doc["sizes"]
     L = ["# FACT beside its baselines", "",
          "Every number below is computed by `fact eval` from the data of this run; nothing is tuned on the test sets "
@@ -142,7 +177,7 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
         if five.get(set_name):
             L += [f"### {set_name} drives", "", *_method_table(five[set_name]), ""]
     L += ["Confusion matrices (rows true): " + ", ".join(
-        f"[{q.stem}]({q.name})" for q in sorted(out.glob("confusion_*.png"))), "",
+        f"[{q.stem}](evaluation/{q.name})" for q in sorted(figs.glob("confusion_*.png"))), "",
         f"Paper's Table 2 (xi_k, k = 1..4): classifier {', '.join(_pct(v) for v in PAPER['xi']['classification'])}; "
         f"regression {', '.join(_pct(v) for v in PAPER['xi']['regression'])}.", ""]  # fmt: skip
     c = doc.get("collapsed_hdl64") or {}
@@ -162,7 +197,7 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
                  f"{_f(ca[k]['pearson'])} | {_f(ca[k]['spearman'])} |")  # fmt: skip
     pc = PAPER["correlation"]
     L += ["", f"Paper: FACT {pc['fact']}, ICP fitness {pc['fitness']}, inlier RMSE {pc['rmse']}.", "",
-          "## Whole-cloud metrics against epsilon (paper Fig. 5)", "", "![cloud metrics](cloud_metrics.png)", "",
+          "## Whole-cloud metrics against epsilon (paper Fig. 5)", "", "![cloud metrics](evaluation/cloud_metrics.png)", "",
           "## Real pairs with injected errors (classical thresholds cross-validated over two folds)", "",
           *_real_table(doc["real"]), ""]  # fmt: skip
     if repair:
@@ -178,6 +213,15 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
                          f"queue after {sv['edges_queue']}" + (f" ({_pct(sv['saving'])} fewer)" if sv["saving"] is
                                                                not None else ""))  # fmt: skip
         L.append("")
+    L += ["## Targets", "", "| target | figure | goal | met |", "|---|---|---|---|"]
+    for t in targets(doc, repair):
+        v = t["value"]
+        shown = "-" if v is None else (f"{v:.3f}" if "correlation" in t["target"] else _pct(v))
+        L.append(
+            f"| {t['target']} | {shown} | {t['goal']} | {'-' if t['met'] is None else 'yes' if t['met'] else 'no'} |"
+        )
+    if notes:
+        L += ["", notes.strip()]
     path = out / "EVALUATION.md"
     path.write_text("\n".join(L) + "\n")
     return path
