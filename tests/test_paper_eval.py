@@ -72,4 +72,5 @@ def test_the_report_and_its_pictures(report):
     assert len(doc_targets(report)) >= 7
     for png in ("cloud_metrics.png", "confusion_fact_registered.png", "confusion_fact_errors.png"):
         with Image.open(report / "evaluation" / png) as im:
-            assert im.size[0] > 300 and len(set(im.convert("L").getdata())) > 2  # drawn, not blank
+            lo, hi = im.convert("L").getextrema()
+            assert im.size[0] > 300 and hi - lo > 100  # drawn, not blank

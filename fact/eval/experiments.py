@@ -4,8 +4,9 @@ scenes; the tables and figures: fact.eval.tables, fact.eval.report).
 Sets (recipes simulated into the scene cache; with ``quick`` each truncated to a few scans):
 - registered: the held-out drives of `make eval` (scenes/eval/*.yaml and the demo), each edge at its GICP estimate;
 - errors: the held-out errors-of-every-class drives (scenes/eval/errors, first draws);
-- validation: scenes/eval/validation, never scored: CorAl's settings and every classical method's thresholds are
-  tuned on these, so that each baseline is at its best without seeing the test pairs;
+- validation: every other drive of scenes/val (errors of every class, seeds no evaluation uses; fact calibrate's
+  too), never scored: CorAl's settings and every classical method's thresholds are tuned on these, so that each
+  baseline is at its best without seeing the test pairs;
 - synthetic: pairs of the registered and errors drives at their true transform and perturbed by CorAl's levels
   (the paper's Table 1), and likewise on the validation drives;
 - real: errors of every class injected into the real pairs of scenes/real (fact.eval.probe).
@@ -83,7 +84,7 @@ def _recipes(folder: str, exclude: tuple[str, ...] = ()) -> tuple[str, ...]:
 def full_plan() -> Plan:
     return Plan(registered=(*_recipes("scenes/eval"), "factviz/demo.yaml"),
                 errors=_recipes("scenes/eval/errors", exclude=("confirm_", "third_")),
-                validation=_recipes("scenes/eval/validation"))  # fmt: skip
+                validation=_recipes("scenes/val")[::2])  # fmt: skip
 
 
 def quick_plan() -> Plan:

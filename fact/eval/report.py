@@ -153,7 +153,7 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
     L = ["# FACT beside its baselines", "",
          "Every number below is computed by `fact eval` from the data of this run; nothing is tuned on the test sets "
          "(CorAl's radius bounds and rejected share, and every classical method's thresholds, are fitted on the "
-         "validation drives `scenes/eval/validation`).", "",
+         "validation drives of `scenes/val`).", "",
          f"Command: `{command}`" if command else "", "",
          "| set | scenes | edges | synthetic pairs |", "|---|---|---|---|"]  # fmt: skip
     L += [f"| {k} | {v['scenes']} | {v['edges']} | {v['synthetic']} |" for k, v in s.items()]
@@ -216,7 +216,8 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
     L += ["## Targets", "", "| target | figure | goal | met |", "|---|---|---|---|"]
     for t in targets(doc, repair):
         v = t["value"]
-        shown = "-" if v is None else (f"{v:.3f}" if "correlation" in t["target"] else _pct(v))
+        shown = ("-" if v is None else f"{v:.3f}" if "correlation" in t["target"]
+                 else f"{100 * v:+.1f} points" if "over" in t["target"] else _pct(v))  # fmt: skip
         L.append(
             f"| {t['target']} | {shown} | {t['goal']} | {'-' if t['met'] is None else 'yes' if t['met'] else 'no'} |"
         )
