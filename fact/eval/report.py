@@ -176,6 +176,8 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
     for set_name in ("registered", "errors", "all"):
         if five.get(set_name):
             L += [f"### {set_name} drives", "", *_method_table(five[set_name]), ""]
+    if "fact_regression" not in five.get("all", {}):
+        L += ["The regression variant is not in this run (no `pcr_regression` weights; `--regression`).", ""]
     L += ["Confusion matrices (rows true): " + ", ".join(
         f"[{q.stem}](evaluation/{q.name})" for q in sorted(figs.glob("confusion_*.png"))), "",
         f"Paper's Table 2 (xi_k, k = 1..4): classifier {', '.join(_pct(v) for v in PAPER['xi']['classification'])}; "
