@@ -115,7 +115,7 @@ def scene_root(recipe: str, n_scans: int | None, work: Path, cache: Path | None 
 class Models:
     """The models every row is measured with (a Predictor each; None: not measured)."""
 
-    pcr: object
+    pcr: object | None
     regression: object | None = None
     synthetic: object | None = None
 
@@ -342,19 +342,21 @@ def run_experiments(plan: Plan, models: Models, work: Path, *, cache: Path | Non
     workers = workers or default_workers()
     seconds, t0 = {}, time.perf_counter()
 
-    def measured(set_name: str, recipes: tuple[str, ...], coral: tuple) -> list[dict]:
+    def measured(set_name: str, recipes: tuple[str, ...], coral: tuple, scored: Models) -> list[dict]:
         t, rows = time.perf_counter(), []
         for recipe in recipes:
             log(f"{set_name}: {recipe}")
             root = scene_root(recipe, plan.n_scans, work, cache)
-            rows += measure_scene(root, set_name, plan, models, coral, work, workers, progress)
+            rows += measure_scene(root, set_name, plan, scored, coral, work, workers, progress)
         seconds[set_name] = round(time.perf_counter() - t, 1)
         return rows
 
-    val = measured("validation", plan.validation, coral_grid())
+    val = measured("validation", plan.validation, coral_grid(), Models(None))  # tunes the baselines only
     tuned = tables.tuned_settings(val, TABLE1_LEVELS)
     test_coral = coral_grid(sorted({t["setting"] for t in tuned.values()})) if tuned else coral_grid()
-    test = measured("registered", plan.registered, test_coral) + measured("errors", plan.errors, test_coral)
+    test = measured("registered", plan.registered, test_coral, models) + measured(
+        "errors", plan.errors, test_coral, models
+    )
     t = time.perf_counter()
     real = {p.name: probe_real(p, plan, models.pcr, work, progress) for p in REAL_PAIRS}
     seconds["real"] = round(time.perf_counter() - t, 1)

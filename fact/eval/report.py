@@ -133,7 +133,8 @@ def targets(doc: dict, repair: list[dict] = ()) -> list[dict]:
     return rows
 
 
-def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[dict] = (), notes: str = "") -> Path:
+def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[dict] = (), notes: str = "",
+                 repair_pngs: list[str] = ()) -> Path:  # fmt: skip
     """OUT/EVALUATION.md, and OUT/evaluation/ with evaluation.json and the PNGs; ``repair``: factviz eval-repair
     documents (their review-budget curves with CorAl's and fitness's orders); ``notes``: markdown appended (why a
     target is missed, as the people who ran it read the figures)."""
@@ -163,6 +164,9 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
           f"CorAl measured on {doc['coral_points']} points a cloud. Wall time: "
           + ", ".join(f"{k} {v:.0f} s" for k, v in doc["seconds"].items()) + ".", ""]  # fmt: skip
     L += ["## Table 1: aligned against misaligned, CorAl and mapped FACT", "",
+          "Pairs of the held-out drives at their true transform and perturbed by CorAl's level (yaw theta rad, planar "
+          "offset e_d m, random sign and direction), half each; FACT's ten-level prediction mapped to the nearer of "
+          "the two, CorAl's logistic regression on (H_joint, H_sep) fitted on the validation drives' pairs.", "",
           "| (theta, e_d) | pairs | CorAl | mapped FACT (`synthetic`) | paper CorAl | paper FACT | CorAl setting |",
           "|---|---|---|---|---|---|---|"]  # fmt: skip
     from fact.geometry import SYNTHETIC_LEVELS
@@ -172,7 +176,15 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
         paper = t.get("paper") or {}
         L.append(f"| ({th:g}, {ed:g}) | {t['n']} | {_pct(t['coral'])} | {_pct(t.get('fact'))} | "
                  f"{_pct(paper.get('coral'))} | {_pct(paper.get('fact'))} | {t['coral_setting']} |")  # fmt: skip
-    L += ["", "## Five classes: every method on the same edges", ""]
+    L += [
+        "",
+        "## Five classes: every method on the same edges",
+        "",
+        "Each edge at its estimate (registered drives: GICP or ICP odometry and loops; errors drives: an error of a "
+        "uniformly drawn class). CorAl: its ordinal logistic regression; the other classical scores: four "
+        "thresholds each, all fitted on the validation drives. xi_k: the share of edges k or more classes off.",
+        "",
+    ]
     for set_name in ("registered", "errors", "all"):
         if five.get(set_name):
             L += [f"### {set_name} drives", "", *_method_table(five[set_name]), ""]
@@ -214,7 +226,7 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
                 L.append(f"  - CorAl's order reaches {sv['goal_ate_m']:.3f} m after {sv['edges_coral']} edges, the "
                          f"queue after {sv['edges_queue']}" + (f" ({_pct(sv['saving'])} fewer)" if sv["saving"] is
                                                                not None else ""))  # fmt: skip
-        L.append("")
+        L += ["", *(f"![review-budget curve]({png})" for png in repair_pngs), ""]
     L += ["## Targets", "", "| target | figure | goal | met |", "|---|---|---|---|"]
     for t in targets(doc, repair):
         v = t["value"]
