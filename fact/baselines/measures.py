@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 
 from fact.baselines.classical import cross_validated, worst_where_missing
-from fact.baselines.cloud_metrics import cloud_distances
-from fact.baselines.coral import CoralClassifier, coral_features
+from fact.baselines.cloud_metrics import SINKHORN_POINTS, cloud_distances
+from fact.baselines.coral import CoralClassifier, CoralSettings, coral_features
 from fact.baselines.residuals import residuals
 from fact.sensors import SensorModel
 
@@ -19,14 +19,16 @@ SCORES = {"coral_gain": "CorAl entropy gain", "neg_fitness": "ICP fitness", "poi
           "hausdorff_m": "Hausdorff", "sinkhorn": "Sinkhorn divergence"}  # fmt: skip
 
 
-def pair_measures(target: np.ndarray, source: np.ndarray, T: np.ndarray, sensor: SensorModel) -> dict[str, float]:
-    """CorAl's features, the registration residuals and the whole-cloud distances of one pair at T."""
+def pair_measures(target: np.ndarray, source: np.ndarray, T: np.ndarray, sensor: SensorModel, *,
+                  coral_points: int = CoralSettings.max_points, sinkhorn_points: int = SINKHORN_POINTS) -> dict[str, float]:  # fmt: skip
+    """CorAl's features, the registration residuals and the whole-cloud distances of one pair at T (CorAl's
+    neighbourhoods and the Sinkhorn divergence on at most that many points a cloud)."""
     from fact.mapping.registration import crop_range
 
-    c = coral_features(target, source, T, sensor)
+    c = coral_features(target, source, T, sensor, CoralSettings(max_points=coral_points))
     tgt, src = crop_range(target[:, :3], sensor), crop_range(source[:, :3], sensor)
     r = residuals(tgt, src, T)
-    d = cloud_distances(tgt, src, T)
+    d = cloud_distances(tgt, src, T, sinkhorn_points=sinkhorn_points)
     return {"coral_h_joint": c.h_joint, "coral_h_sep": c.h_sep, "coral_gain": c.gain,
             "coral_overlap": c.overlap_share, "neg_fitness": -r.fitness, "point_rmse": r.point_rmse,
             "plane_rmse": r.plane_rmse, "gicp_rmse": r.gicp_rmse, "chamfer_m": d.chamfer_m,

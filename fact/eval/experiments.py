@@ -38,6 +38,7 @@ from fact.io.scene import Scene, load_scene
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1_LEVELS = (1, 3)  # (theta, e_d) = (0.01, 0.1) and (0.03, 0.3): the paper's Table 1
 CORAL_POINTS = 3000  # points per cloud whose CorAl neighbourhoods are measured (the default's 6000 halved: time)
+SINKHORN_POINTS = 1000  # points per cloud of the whole-cloud Sinkhorn divergence (the default's 2000 halved)
 
 
 @dataclass(frozen=True)
@@ -200,7 +201,7 @@ def measure_baselines(item: Item) -> dict:
     if item.kind == "edge":
         tgt, src = crop_range(target[:, :3], scene.sensor), crop_range(source[:, :3], scene.sensor)
         r = residuals(tgt, src, T)
-        d = cloud_distances(tgt, src, T, sinkhorn_points=1000)
+        d = cloud_distances(tgt, src, T, sinkhorn_points=SINKHORN_POINTS)
         row.update(fitness=r.fitness, point_rmse=r.point_rmse, plane_rmse=r.plane_rmse, gicp_rmse=r.gicp_rmse,
                    chamfer_m=d.chamfer_m, hausdorff_m=d.hausdorff_m, sinkhorn=d.sinkhorn)  # fmt: skip
     return _json_safe(row)
@@ -326,7 +327,8 @@ def probe_real(pair: RealPair, plan: Plan, predictor, work: Path, progress: bool
         return json.loads(path.read_text())
     doc = probe_pair(read_scan(ROOT / pair.target).points, read_scan(ROOT / pair.source).points,
                      read_transform(ROOT / pair.transform), get_sensor(pair.sensor), predictor.ready(),
-                     per_class=plan.real_per_class, seed=plan.seed, baselines=True, progress=progress)  # fmt: skip
+                     per_class=plan.real_per_class, seed=plan.seed, baselines=True, progress=progress,
+                     measure_options={"coral_points": CORAL_POINTS, "sinkhorn_points": SINKHORN_POINTS})  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(doc))
     return doc

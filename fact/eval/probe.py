@@ -36,6 +36,7 @@ def probe_pair(
     per_class: int = 10,
     seed: int = 0,
     baselines: bool = False,
+    measure_options: dict | None = None,
     progress: bool = True,
 ) -> dict:
     """Score the pair at T and with ``per_class`` injected errors of each class; a JSON-ready report.
@@ -59,7 +60,7 @@ def probe_pair(
                      "expected_error_m": p.expected_error_m, "probabilities": p.probabilities,
                      "entropy_gain": entropy_gain(f.features), "T_target_source": T_est.tolist()})  # fmt: skip
         if baselines:
-            measures.append(pair_measures(target, source, T_est, sensor))
+            measures.append(pair_measures(target, source, T_est, sensor, **(measure_options or {})))
             rows[-1].update({k: v if np.isfinite(v) else None for k, v in measures[-1].items()})  # JSON-safe
     true = np.array([r["true_class"] for r in rows])
     pred = np.array([r["predicted_class"] for r in rows])
