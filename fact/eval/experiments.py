@@ -369,7 +369,7 @@ def run_experiments(plan: Plan, models: Models, work: Path, *, cache: Path | Non
         preds, chosen = tables.five_class_predictions(val, rows, tuned)
         true = np.array([r["true_class"] for r in rows if r["kind"] == "edge"])
         five[name] = {m: tables.method_figures(true, p) for m, p in preds.items()}
-        five["chosen"] = chosen
+    five["chosen"] = chosen  # what the classical methods chose on the validation drives (the same for every set)
     five_setting = tuned.get("five_class", {}).get("setting")
     edge_rows = [r for r in test if r["kind"] == "edge"]
     seconds["total"] = round(time.perf_counter() - t0, 1)

@@ -161,7 +161,8 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
     L += ["", "Models: " + ", ".join(f"{k} `{v['name']}` ({v['model_id']})" for k, v in doc["models"].items() if v),
           f"Plan: {p['edges_per_scene']} edges and {p['synthetic_per_scene']} synthetic pairs a scene, "
           f"{'recipes truncated to ' + str(p['n_scans']) + ' scans, ' if p['n_scans'] else ''}seed {p['seed']}; "
-          f"CorAl measured on {doc['coral_points']} points a cloud. Wall time: "
+          f"CorAl measured on {doc['coral_points']} points a cloud. Wall time of this run (measurements kept from an "
+          f"earlier run are read, not redone): "
           + ", ".join(f"{k} {v:.0f} s" for k, v in doc["seconds"].items()) + ".", ""]  # fmt: skip
     L += ["## Table 1: aligned against misaligned, CorAl and mapped FACT", "",
           "Pairs of the held-out drives at their true transform and perturbed by CorAl's level (yaw theta rad, planar "
