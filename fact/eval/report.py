@@ -232,7 +232,7 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
     for t in targets(doc, repair):
         v = t["value"]
         shown = ("-" if v is None else f"{v:.3f}" if "correlation" in t["target"]
-                 else f"{100 * v:+.1f} points" if "over" in t["target"] else _pct(v))  # fmt: skip
+                 else f"{100 * v:+.1f} points" if "over" in t["target"] else f"{100 * v:.2f} %")  # fmt: skip
         L.append(
             f"| {t['target']} | {shown} | {t['goal']} | {'-' if t['met'] is None else 'yes' if t['met'] else 'no'} |"
         )
