@@ -182,7 +182,7 @@ def baseline_scores(scene: Scene, log: Log = _quiet) -> dict[str, list[float]]:
     """Per edge at its estimate, the scores the classical orders sort by, each growing with the misalignment:
     CorAl's entropy gain and the negative ICP fitness (a pair too thin to measure: the worst)."""
     from fact.baselines.classical import worst_where_missing
-    from fact.baselines.coral import CoralSettings, coral_features
+    from fact.baselines.coral import MANY_PAIRS_MAX_POINTS, CoralSettings, coral_features
     from fact.baselines.residuals import residuals
     from fact.mapping.registration import crop_range
 
@@ -190,7 +190,9 @@ def baseline_scores(scene: Scene, log: Log = _quiet) -> dict[str, list[float]]:
     for k, e in enumerate(scene.edges):
         tgt, src = scene.scans[e.target].points, scene.scans[e.source].points
         try:
-            gain.append(coral_features(tgt, src, e.T, scene.sensor, CoralSettings(max_points=3000)).gain)
+            gain.append(
+                coral_features(tgt, src, e.T, scene.sensor, CoralSettings(max_points=MANY_PAIRS_MAX_POINTS)).gain
+            )
         except FactError:
             gain.append(float("nan"))
         fitness.append(

@@ -116,6 +116,10 @@ def coral_features(
     return aggregate(point_entropies(target_pts, source_pts, T_target_source, sensor, settings), settings)
 
 
+# Points per cloud whose neighbourhoods are measured where many pairs are (the evaluation, the repair curve's
+# queue): half the default's 6000, for time.
+MANY_PAIRS_MAX_POINTS = 3000
+
 # The settings CorAl is tuned over (`tune`): its radius bounds, and the share of lowest entropies rejected.
 RADIUS_BOUNDS_M = ((0.2, 1.0), (0.3, 2.0), (0.5, 3.0))
 REJECT_SHARES = (0.0, 0.1, 0.2, 0.3)

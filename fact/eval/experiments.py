@@ -30,14 +30,14 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from fact.baselines.coral import RADIUS_BOUNDS_M, REJECT_SHARES, CoralSettings, grid_features
+from fact.baselines.coral import MANY_PAIRS_MAX_POINTS, RADIUS_BOUNDS_M, REJECT_SHARES, CoralSettings, grid_features
 from fact.errors import FactError, InsufficientOverlap
 from fact.geometry import SYNTHETIC_LEVELS, epsilon, pcr_class, relative, synthetic_perturbation
 from fact.io.scene import Scene, load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1_LEVELS = (1, 3)  # (theta, e_d) = (0.01, 0.1) and (0.03, 0.3): the paper's Table 1
-CORAL_POINTS = 3000  # points per cloud whose CorAl neighbourhoods are measured (the default's 6000 halved: time)
+CORAL_POINTS = MANY_PAIRS_MAX_POINTS  # points per cloud whose CorAl neighbourhoods are measured
 SINKHORN_POINTS = 1000  # points per cloud of the whole-cloud Sinkhorn divergence (the default's 2000 halved)
 
 
@@ -169,9 +169,19 @@ def _features(predictor, target, source, T, sensor):
         return None
 
 
-def _json_safe(row: dict) -> dict:
-    """Infinities and NaN (no inlier, no overlap) as null."""
-    return json.loads(json.dumps(row, default=float).replace("Infinity", "null").replace("NaN", "null"))
+def _json_safe(x):
+    """Infinities and NaN (no inlier, no overlap) as null, numpy scalars as Python's, through dicts and lists."""
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if np.isfinite(x) else None
+    return x
 
 
 def _pair(item: Item) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -11,7 +11,7 @@ import numpy as np
 from fact.baselines.measures import SCORES
 from fact.eval.metrics import confusion_png
 from fact.eval.tables import PAPER, budget_saving
-from fact.geometry import N_CLASSES, class_label
+from fact.geometry import N_CLASSES, SYNTHETIC_LEVELS, class_label
 
 METHODS = {"fact": "FACT (classifier, shipped `pcr`)", "fact_regression": "FACT regression variant",
            "coral": "CorAl (ordinal logistic regression)", **SCORES}  # fmt: skip
@@ -170,8 +170,6 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
           "the two, CorAl's logistic regression on (H_joint, H_sep) fitted on the validation drives' pairs.", "",
           "| (theta, e_d) | pairs | CorAl | mapped FACT (`synthetic`) | paper CorAl | paper FACT | CorAl setting |",
           "|---|---|---|---|---|---|---|"]  # fmt: skip
-    from fact.geometry import SYNTHETIC_LEVELS
-
     for k, t in doc["table1"].items():
         th, ed = SYNTHETIC_LEVELS[int(k)]
         paper = t.get("paper") or {}

@@ -8,7 +8,7 @@ import numpy as np
 from fact.baselines.classical import classify, fit_thresholds, worst_where_missing
 from fact.baselines.coral import CoralClassifier, CoralFeatures, finite_features, tune
 from fact.baselines.measures import SCORES
-from fact.geometry import BAD_CLASS, N_CLASSES
+from fact.geometry import BAD_CLASS, N_CLASSES, pcr_class
 from fact.learn.metrics import class_figures
 
 PAPER = {"table1": {1: {"coral": 0.753, "fact": 0.974}, 3: {"coral": 0.956, "fact": 1.0}},
@@ -35,8 +35,6 @@ def _score(rows: list[dict], name: str) -> np.ndarray:
 def fact_class(rows: list[dict], model: str = "pcr") -> np.ndarray:
     """The 5-class prediction of each row: the classifier's argmax, or the regressed epsilon's class (an unscored
     row: -1, counted wrong)."""
-    from fact.geometry import pcr_class
-
     out = []
     for r in rows:
         v = r.get(model)
@@ -139,6 +137,11 @@ def method_figures(true: np.ndarray, pred: np.ndarray) -> dict:
             "bad_precision": float((bad & flagged).sum() / flagged.sum()) if flagged.any() else None}  # fmt: skip
 
 
+def _column(rows: list[dict], key: str) -> np.ndarray:
+    """One measurement of every row, NaN where a row has none."""
+    return np.array([np.nan if r.get(key) is None else r[key] for r in rows], np.float64)
+
+
 def correlations(rows: list[dict], coral_setting: str | None = None) -> dict:
     """Pearson and Spearman correlation of each method's output with the true class over the edge rows."""
     from scipy.stats import pearsonr, spearmanr
@@ -148,11 +151,9 @@ def correlations(rows: list[dict], coral_setting: str | None = None) -> dict:
     series = {"fact_class": fact_class(t).astype(float),
               "fact_expected_class": np.array([np.dot(r["pcr"], np.arange(N_CLASSES)) if r.get("pcr") else np.nan
                                                for r in t]),
-              "fitness": np.array([np.nan if r.get("fitness") is None else r["fitness"] for r in t]),
-              "point_rmse": np.array([np.nan if r.get("point_rmse") is None else r["point_rmse"] for r in t])}  # fmt: skip
+              "fitness": _column(t, "fitness"), "point_rmse": _column(t, "point_rmse")}  # fmt: skip
     if any(r.get("regression") is not None for r in t):
-        series["fact_regression_epsilon"] = np.array([np.nan if r.get("regression") is None else r["regression"]
-                                                      for r in t])  # fmt: skip
+        series["fact_regression_epsilon"] = _column(t, "regression")
     if coral_setting is not None:
         series["coral_gain"] = np.array([c.gain for c in _coral(t, coral_setting)])
     out = {}
