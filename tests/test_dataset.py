@@ -165,3 +165,38 @@ def test_resuming_with_other_scene_options_is_refused(tiny_build, tmp_path):
     check_resume(cfg, out)
     with pytest.raises(FactError, match="spacing_m"):
         check_resume(replace(cfg, spacing_m=(0.6, 1.4)), out)
+
+
+def test_a_killed_build_keeps_the_items_it_made_within_a_scene(tiny_build, tmp_path, monkeypatch):
+    import fact.learn.dataset as dataset
+    from fact.learn.shards import Sample
+
+    monkeypatch.setattr(dataset, "FLUSH_EVERY", 2)
+    z = load_shard(shard_files(tiny_build[0])[0])
+    made = {str(k): Sample(str(k), z["coords"][i], z["features"][i], float(z["eps"][i]), int(z["label"][i]),
+                           str(z["scene_id"][i]), str(z["sensor"][i]), tuple(z["pair"][i]), str(z["source"][i]))
+            for i, k in enumerate(z["key"])}  # fmt: skip
+    out, on_disk, asked = tmp_path / "shards", [], []
+
+    def killed_at_the_third(cfg, todo, folder):
+        def scene(items):
+            for n, it in enumerate(items):
+                if n == 2:  # what a kill here would leave: the first two, flushed
+                    on_disk.append((folder / "done.txt").read_text().split())
+                    raise RuntimeError("killed")
+                yield made[it[0]]
+
+        return (scene(items) for _, _, items in todo)
+
+    def whole(cfg, todo, folder):
+        asked.extend(it[0] for _, _, items in todo for it in items)
+        return ([made[it[0]] for it in items] for _, _, items in todo)
+
+    with pytest.raises(RuntimeError, match="killed"):
+        build_dataset(TINY, out, progress=False, scenes=killed_at_the_third)
+    keys = [k for k, *_ in scene_items(TINY, next(iter(made.values())).scene_id, TINY.scans_per_scene)]
+    assert on_disk == [keys[:2]]
+    assert (out / "done.txt").read_text().split() == keys[:2]
+    build_dataset(TINY, out, progress=False, scenes=whole)
+    assert asked == keys[2:]  # the resumed build makes only the rest of the scene
+    assert sorted((out / "done.txt").read_text().split()) == sorted(keys) == sorted(made)

@@ -256,6 +256,9 @@ def _shard_meta(cfg: BuildConfig) -> ShardMeta:
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
 
 
+FLUSH_EVERY = 64  # items of a scene between shard writes
+
+
 def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scenes=None) -> dict:
     """Build (or resume) a shard folder; returns the class histogram of everything written so far. The scenes'
     samples come from the local pool, or from ``scenes(cfg, todo, out)``, an iterator of each scene's in order
@@ -272,11 +275,13 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scen
         # results first: its generator runs to its end (a Ray run then removes the last scene's file)
         for samples, (_, _, items) in tqdm(zip(results, todo), total=len(todo), desc="scenes", unit="scene",
                                            disable=not progress):  # fmt: skip
-            for it, sample in zip(items, list(samples)):  # list: the scene's pool closes before the shard is written
+            for n, (it, sample) in enumerate(zip(items, samples), 1):
                 if sample is None:
                     writer.skip(it[0])
                 else:
                     writer.append(sample)
+                if n % FLUSH_EVERY == 0:  # a kill mid-scene loses at most the last few items
+                    writer.flush()
             writer.flush()
     return class_histogram(out)
 
