@@ -95,12 +95,17 @@ eval-repair: $(STAMP)
 
 # The paper's experiments, FACT beside CorAl, the registration residuals and the whole-cloud metrics on the same
 # pairs (`fact eval` with no scenes; measurements kept in the cache, so a rerun resumes): the demo's review-budget
-# curve with the baselines' orders first, then reports/EVALUATION.md and reports/evaluation/ (figures, JSON).
+# curves with the baselines' orders first (the demo and the held-out registered drives, each scored by the shipped
+# model), then reports/EVALUATION.md and reports/evaluation/ (figures, JSON).
 # `make evaluation EVALUATION_ARGS=--quick` on small subsets (minutes).
+REPAIR_CURVES = reports/repair/demo.json $(foreach r,$(wildcard scenes/eval/*.yaml),reports/repair/eval-$(subst _,-,$(basename $(notdir $(r)))).json)
 evaluation: $(STAMP)
 	$(VENV)/bin/factviz eval-repair "$$($(VENV)/bin/factviz demo --no-viewer --cache $(CACHE) | sed -n 's/^demo scene ready: //p')" \
 	  --out reports/repair
-	$(VENV)/bin/fact eval --out reports --repair reports/repair/demo.json --notes reports/evaluation_notes.md $(EVALUATION_ARGS)
+	for s in $(call simulated,$(wildcard scenes/eval/*.yaml)); do \
+	  $(VENV)/bin/fact predict $$s && $(VENV)/bin/factviz eval-repair $$s --out reports/repair || exit 1; done
+	$(VENV)/bin/fact eval --out reports $(addprefix --repair ,$(REPAIR_CURVES)) --notes reports/evaluation_notes.md \
+	  $(EVALUATION_ARGS)
 
 clean-cache:
 	rm -rf $(CACHE)/scenes

@@ -1,8 +1,9 @@
 # The regression variant of the pcr network (the paper's Table 2 comparison; `fact eval`'s --regression): the
-# shipped pcr network's body with the regression head (softplus epsilon in metres, MSE), fine-tuned; not yet
-# trained (a 2-core build of this data takes over an hour; see docs/TRAINING.md, "The paper's experiments").
-#   fact train configs/pcr_regression.yaml, then copy RUN/model.pt to fact/models/pcr_regression.pt
-# Data:
+# shipped pcr network's body with the regression head (softplus epsilon in metres; MSE on epsilon capped at 1 m,
+# fact.learn.losses), fine-tuned on three HDL-64E registration drives (urban, suburban, highway: the build's
+# sensors cycle per six scenes, so all three are HDL-64E). Then copy RUN/model.pt to fact/models/pcr_regression.pt.
+#   fact train configs/pcr_regression.yaml
+# Data (594 pairs, 24 min on 2 cores):
 #   fact dataset build --out /work/data/pcr_r1 --scenes 3 --seed 31 --perturbed 2 --max-points 40000 --sensors hdl64,hdl32
 data: [/work/data/pcr_r1]
 out: /work/data/runs/pcr_regression
@@ -16,9 +17,9 @@ weight_decay: 0.0001
 lr_step: 3
 lr_gamma: 0.5
 seed: 0
-threads: 2
+threads: 1  # trained side by side with configs/pcr_hdl64.yaml on 2 cores
 augment: true
 balance: weights
-split_fractions: [0.7, 0.15, 0.15]
-split_seed: 0
+val_scenes: [pcr-31-001-suburban-hdl64]
+test_scenes: []
 progress: false

@@ -71,6 +71,12 @@ def test_collapsed_merges_the_two_lowest_classes():
             for t, p in ((0, [0.3, 0.3, 0.4, 0, 0]), (1, [0.6, 0.0, 0.4, 0, 0]), (4, [0, 0, 0, 0, 1.0]))]  # fmt: skip
     c = tables.collapsed(rows, "hdl64")
     assert c["n"] == 3 and c["fact"]["exact"] == pytest.approx(1.0)  # 0.6 > 0.4 in the first; 0.6 in the second
+    assert "fact_finetuned" not in c  # no fine-tuned outputs in these rows
+    for r, p in zip(rows, ([0, 0, 1.0, 0, 0], [0.5, 0.5, 0, 0, 0], [0, 0, 0, 1.0, 0])):
+        r["finetuned"] = p  # wrong (I2 for I0+I1), right, one off (I3 for I4)
+    f = tables.collapsed(rows + [{**rows[0], "sensor": "hdl32"}], "hdl64")["fact_finetuned"]  # other sensor: out
+    assert f["exact"] == pytest.approx(1 / 3) and f["within_one"] == pytest.approx(1.0)
+    assert np.array(f["confusion"]).tolist() == [[1, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0]]
 
 
 def test_budget_saving():
@@ -78,3 +84,8 @@ def test_budget_saving():
     s = tables.budget_saving(curves)
     assert s["edges_coral"] == 3 and s["edges_queue"] == 1 and s["saving"] == pytest.approx(2 / 3)
     assert tables.budget_saving({"queue": curves["queue"]}) is None
+    # a flat curve's late millimetres do not count: CorAl's order made its improvement at the first edge
+    jitter = {"queue": {"ate_rmse": [5.0, 3.0, 1.0]}, "coral": {"ate_rmse": [5.0, 2.0, 2.0, 1.99]}}
+    s = tables.budget_saving(jitter)
+    assert s["edges_coral"] == 1 and s["edges_queue"] == 2 and s["saving"] == pytest.approx(-1.0)
+    assert s["goal_ate_m"] == pytest.approx(1.99 + 0.05 * 3.01)

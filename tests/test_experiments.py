@@ -31,3 +31,20 @@ def test_items_are_a_seeded_subset_and_the_synthetic_levels_are_exact(scene):
 def test_coral_grid_of_named_settings():
     assert coral_grid(["r0.3-2_q0.1", "r0.5-3_q0"]) == (((0.3, 2.0), (0.5, 3.0)), (0.0, 0.1))
     assert len(coral_grid()[0]) == 3 and 0.0 in coral_grid()[1]
+
+
+def test_models_are_grouped_by_items_and_features_and_the_finetuned_one_by_sensor():
+    from types import SimpleNamespace
+
+    from fact.eval.experiments import Models, model_groups
+
+    def model(**options):
+        return SimpleNamespace(ready=lambda: SimpleNamespace(feature_options=options))
+
+    pcr, reg, syn, ft = model(r=1), model(r=1), model(r=1), model(r=2)
+    models = Models(pcr, reg, syn, ft)
+    names = lambda groups: [(kind, [n for n, _ in g]) for kind, g in groups]  # noqa: E731
+    assert names(model_groups(models, "hdl64")) == [("edge", ["pcr", "regression"]), ("synthetic", ["synthetic"]),
+                                                    ("edge", ["finetuned"])]  # fmt: skip
+    assert names(model_groups(models, "hdl32")) == [("edge", ["pcr", "regression"]), ("synthetic", ["synthetic"])]
+    assert names(model_groups(Models(pcr, finetuned=model(r=1)), "hdl64")) == [("edge", ["pcr", "finetuned"])]

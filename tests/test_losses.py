@@ -77,6 +77,8 @@ def test_class_weighted_mean():
 
 def test_regression_mse_by_hand():
     assert regression_loss(torch.tensor([0.1, 0.3]), torch.tensor([0.0, 0.5])).item() == pytest.approx(0.025)
+    # targets above the cap count as the cap: a 7 m error predicted at 1 m costs nothing, at 0.6 m 0.16
+    assert regression_loss(torch.tensor([1.0, 0.6]), torch.tensor([7.0, 3.0])).item() == pytest.approx(0.08)
 
 
 def test_get_loss_on_batches_and_gradient():

@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from fact.learn.modelfile import MODELS_DIR
+
 pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
 
@@ -54,6 +56,9 @@ def test_every_table_is_filled_from_data(report):
     assert {"fact_class", "fitness", "point_rmse", "coral_gain"} <= set(corr)
     assert all(abs(v["pearson"]) <= 1 for v in corr.values() if v["pearson"] is not None)
     assert doc["collapsed_hdl64"]["n"] > 0
+    shipped = {m.stem for m in MODELS_DIR.glob("*.pt")}  # the optional models are measured where they are shipped
+    assert ("pcr_regression" in shipped) == ("fact_regression" in doc["five_class"]["all"])
+    assert ("pcr_hdl64" in shipped) == ("fact_finetuned" in doc["collapsed_hdl64"])
     assert len(doc["cloud_metrics"]) == doc["sizes"]["registered"]["edges"] + doc["sizes"]["errors"]["edges"]
     for pair in doc["real"].values():
         assert pair["metrics"]["n"] == 10 and {"coral", "neg_fitness"} <= set(pair["baselines"])
@@ -68,7 +73,8 @@ def test_the_report_and_its_pictures(report):
     for heading in ("Table 1", "Five classes", "Table 3", "Correlation", "Whole-cloud metrics", "Real pairs",
                     "Review-budget curve"):  # fmt: skip
         assert f"## {heading}" in text, heading
-    assert "CorAl's order reaches" in text and "fact eval --quick" in text and "## Targets" in text
+    assert "CorAl's order makes 95 % of its improvement" in text and "## Targets" in text
+    assert "fact eval --quick" in text
     assert len(doc_targets(report)) >= 7
     for png in ("cloud_metrics.png", "confusion_fact_registered.png", "confusion_fact_errors.png"):
         with Image.open(report / "evaluation" / png) as im:

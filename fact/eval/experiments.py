@@ -37,6 +37,7 @@ from fact.io.scene import Scene, load_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1_LEVELS = (1, 3)  # (theta, e_d) = (0.01, 0.1) and (0.03, 0.3): the paper's Table 1
+TABLE3_SENSOR = "hdl64"  # the paper's Table 3: KITTI's sensor, I0 and I1 merged
 CORAL_POINTS = MANY_PAIRS_MAX_POINTS  # points per cloud whose CorAl neighbourhoods are measured
 SINKHORN_POINTS = 1000  # points per cloud of the whole-cloud Sinkhorn divergence (the default's 2000 halved)
 
@@ -119,6 +120,7 @@ class Models:
     pcr: object | None
     regression: object | None = None
     synthetic: object | None = None
+    finetuned: object | None = None  # fine-tuned for one sensor (Table 3): scored on that sensor's drives only
 
     def ids(self) -> dict[str, str | None]:
         return {k: (None if p is None else p.model_id) for k, p in vars(self).items()}
@@ -218,7 +220,8 @@ def measure_baselines(item: Item) -> dict:
 
 
 # Which model scores which items: the five-class ones the edges, the ten-level one the synthetic pairs.
-SCORED_KIND = {"pcr": "edge", "regression": "edge", "synthetic": "synthetic"}
+SCORED_KIND = {"pcr": "edge", "regression": "edge", "synthetic": "synthetic", "finetuned": "edge"}
+SCORED_SENSOR = {"finetuned": TABLE3_SENSOR}  # models scored on one sensor's drives only
 
 
 def model_outputs(item: Item) -> dict:
@@ -274,6 +277,17 @@ def _tag(*parts) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:10]
 
 
+def model_groups(models: Models, sensor: str) -> list[tuple[str, list]]:
+    """(item kind, [(name, predictor)...]) for a scene of this sensor: the models that score the same items with
+    the same features together (one extraction), those for another sensor left out."""
+    groups: dict[tuple, list] = {}
+    for name, predictor in vars(models).items():
+        if predictor is not None and SCORED_SENSOR.get(name, sensor) == sensor:
+            key = (SCORED_KIND[name], json.dumps(predictor.ready().feature_options, sort_keys=True))
+            groups.setdefault(key, []).append((name, predictor))
+    return [(kind, group) for (kind, _), group in groups.items()]
+
+
 def measure_scene(root: Path, set_name: str, plan: Plan, models: Models, coral: tuple, work: Path,
                   workers: int = 2, progress: bool = True) -> list[dict]:  # fmt: skip
     """The rows of one scene. The baselines' measurements and each model's outputs are kept apart in WORK/rows
@@ -288,12 +302,7 @@ def measure_scene(root: Path, set_name: str, plan: Plan, models: Models, coral: 
     try:
         rows = _measured(rows_dir / f"baselines-{_tag(coral)}.jsonl", items, measure_baselines,
                          f"{set_name} {scene.name}", workers, progress)  # fmt: skip
-        groups: dict[tuple, list] = {}  # models that score the same items with the same features
-        for name, predictor in vars(models).items():
-            if predictor is not None:
-                key = (SCORED_KIND[name], json.dumps(predictor.ready().feature_options, sort_keys=True))
-                groups.setdefault(key, []).append((name, predictor))
-        for (kind, _), group in groups.items():
+        for kind, group in model_groups(models, scene.sensor.name):
             _JOB["models"] = group
             mine = [it for it in items if it.kind == kind]
             names = "+".join(f"{n}-{p.model_id}" for n, p in group)
@@ -394,7 +403,7 @@ def run_experiments(plan: Plan, models: Models, work: Path, *, cache: Path | Non
         "tuned": tuned,
         "table1": tables.table1(val, test, tuned, TABLE1_LEVELS),
         "five_class": five,
-        "collapsed_hdl64": tables.collapsed(test, "hdl64"),
+        "collapsed_hdl64": tables.collapsed(test, TABLE3_SENSOR),
         "correlation": {"errors": tables.correlations([r for r in test if r["set"] == "errors"], five_setting),
                         "all": tables.correlations(test, five_setting)},
         "cloud_metrics": [{k: r.get(k) for k in ("epsilon_m", "true_class", "chamfer_m", "hausdorff_m", "sinkhorn",

@@ -41,12 +41,14 @@ def recall_at_precision(positive: np.ndarray, score: np.ndarray, min_precision: 
     return float(recall[ok].max()) if ok.any() else 0.0
 
 
-def confusion_png(cm: np.ndarray, path: str | Path, title: str = "") -> Path:
-    """Draw a confusion matrix (rows true, columns predicted) with counts, as a PNG."""
+def confusion_png(cm: np.ndarray, path: str | Path, title: str = "", labels: list[str] | None = None) -> Path:
+    """Draw a confusion matrix (rows true, columns predicted) with counts, as a PNG; ``labels`` name the classes
+    (default: the five classes')."""
     from PIL import Image, ImageDraw
 
     cm = np.asarray(cm)
     n, cell, pad = len(cm), 70, 150
+    labels = labels or [class_label(i) for i in range(n)]
     img = Image.new("RGB", (pad + n * cell + 20, pad + n * cell + 40), "white")
     d = ImageDraw.Draw(img)
     rows = cm / np.maximum(cm.sum(1, keepdims=True), 1)
@@ -57,8 +59,8 @@ def confusion_png(cm: np.ndarray, path: str | Path, title: str = "") -> Path:
             x, y = pad + j * cell, pad + i * cell
             d.rectangle([x, y, x + cell - 2, y + cell - 2], fill=(shade, shade, 255))
             d.text((x + cell // 2 - 12, y + cell // 2 - 6), str(int(cm[i, j])), fill="black" if v < 0.6 else "white")
-        d.text((8, pad + i * cell + cell // 2 - 6), f"true {class_label(i)}", fill="black")
-        d.text((pad + i * cell + 4, pad - 20), f"pred I{i}", fill="black")
+        d.text((8, pad + i * cell + cell // 2 - 6), f"true {labels[i]}", fill="black")
+        d.text((pad + i * cell + 4, pad - 20), f"pred {labels[i].split()[0]}", fill="black")
     d.text((8, 10), title, fill="black")
     img.save(path)
     return Path(path)

@@ -15,6 +15,7 @@ from fact.geometry import N_CLASSES, SYNTHETIC_LEVELS, class_label
 
 METHODS = {"fact": "FACT (classifier, shipped `pcr`)", "fact_regression": "FACT regression variant",
            "coral": "CorAl (ordinal logistic regression)", **SCORES}  # fmt: skip
+MERGED_LABELS = ["I0+I1 [0.00, 0.10) m"] + [class_label(i) for i in range(2, N_CLASSES)]  # Table 3's four classes
 SET_COLOURS = {"registered": (31, 119, 180), "errors": (255, 127, 14)}
 
 
@@ -128,7 +129,7 @@ def targets(doc: dict, repair: list[dict] = ()) -> list[dict]:
     for r in repair:
         sv = budget_saving(r["curve"]["orders"], "queue", "coral")
         if sv:
-            add(f"fewer edges than CorAl's queue to its best ATE ({r['scene']})", sv["saving"], ">= 30 %",
+            add(f"fewer edges than CorAl's order to 95 % of its improvement ({r['scene']})", sv["saving"], ">= 30 %",
                 None if sv["saving"] is None else sv["saving"] >= 0.30)  # fmt: skip
     return rows
 
@@ -195,12 +196,21 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
         f"regression {', '.join(_pct(v) for v in PAPER['xi']['regression'])}.", ""]  # fmt: skip
     c = doc.get("collapsed_hdl64") or {}
     if c:
-        L += ["## Table 3 setting: HDL-64E edges, I0 and I1 merged (four classes)", "",
-              f"{c['n']} edges of the HDL-64E drives (registered here by GICP, not GeoTransformer; the shipped model "
-              "was trained on both Velodynes, not fine-tuned from an HDL-32E model): exact "
-              f"{_f(c['fact']['exact'])}, within one {_f(c['fact']['within_one'])}"
-              + (f"; regression variant exact {_f(c['fact_regression']['exact'])}" if "fact_regression" in c else "")
-              + ".", ""]  # fmt: skip
+        ft = (doc["models"].get("finetuned") or {}).get("model_id")
+        L += ["## Table 3 setting: HDL-64E edges, I0 and I1 merged after prediction (four classes)", "",
+              f"{c['n']} edges of the HDL-64E drives, registered here by GICP (the paper: GeoTransformer on KITTI). "
+              "The paper fine-tunes its HDL-32E model on the KITTI pairs; here the shipped model (trained on "
+              "HDL-64E, HDL-32E and OS1-128 scans) is given as it is and, where there are weights, fine-tuned on "
+              "HDL-64E registration pairs only (`pcr_hdl64`, configs/pcr_hdl64.yaml).", "",
+              "| model | exact | within one | picture |", "|---|---|---|---|"]  # fmt: skip
+        for key, label in (("fact", "FACT (shipped)"), ("fact_regression", "FACT regression"),
+                           ("fact_finetuned", f"FACT fine-tuned on HDL-64E ({ft})")):  # fmt: skip
+            if key in c:
+                png = figs / f"confusion_table3_{key}.png"
+                confusion_png(np.array(c[key]["confusion"]), png, f"{label}: {c['n']} HDL-64E edges", MERGED_LABELS)
+                L.append(f"| {label} | {_f(c[key]['exact'])} | {_f(c[key]['within_one'])} | "
+                         f"[confusion](evaluation/{png.name}) |")  # fmt: skip
+        L.append("")
     L += ["## Correlation with the true class", "", "| output | edges (errors drives) | Pearson | Spearman | edges (all) | "
           "Pearson | Spearman |", "|---|---|---|---|---|---|---|"]  # fmt: skip
     ce, ca = doc["correlation"]["errors"], doc["correlation"]["all"]
@@ -222,9 +232,13 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
                          f"{o} best {min(c['ate_rmse']):.3f} m" for o, c in cv["orders"].items()))  # fmt: skip
             sv = budget_saving(cv["orders"], "queue", "coral")
             if sv:
-                L.append(f"  - CorAl's order reaches {sv['goal_ate_m']:.3f} m after {sv['edges_coral']} edges, the "
-                         f"queue after {sv['edges_queue']}" + (f" ({_pct(sv['saving'])} fewer)" if sv["saving"] is
-                                                               not None else ""))  # fmt: skip
+                more = "" if sv["saving"] is None else (f" ({_pct(sv['saving'])} fewer)" if sv["saving"] >= 0
+                                                         else f" ({_pct(-sv['saving'])} more)")  # fmt: skip
+                n_queue = "no" if sv["edges_queue"] is None else sv["edges_queue"]
+                L.append(f"  - CorAl's order makes 95 % of its improvement ({sv['goal_ate_m']:.3f} m) after "
+                         f"{sv['edges_coral']} edges, the queue reaches it after {n_queue}{more}; "
+                         f"after {cv['budget']} edges the queue's ATE is {sv['queue_ate_at_budget_m']:.3f} m, "
+                         f"CorAl's {sv['coral_ate_at_budget_m']:.3f} m")  # fmt: skip
         L += ["", *(f"![review-budget curve]({png})" for png in repair_pngs), ""]
     L += ["## Targets", "", "| target | figure | goal | met |", "|---|---|---|---|"]
     for t in targets(doc, repair):

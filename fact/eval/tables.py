@@ -168,32 +168,44 @@ def correlations(rows: list[dict], coral_setting: str | None = None) -> dict:
 
 
 def collapsed(rows: list[dict], sensor: str = "hdl64") -> dict:
-    """The paper's Table 3 setting: the sensor's edge rows with classes I0 and I1 merged (four classes)."""
+    """The paper's Table 3 setting: the sensor's edge rows with classes I0 and I1 merged after prediction (four
+    classes), for the five-class network, its regression variant and the network fine-tuned for the sensor."""
     t = [r for r in rows if r["kind"] == "edge" and r["sensor"] == sensor and r.get("pcr")]
     if not t:
         return {}
     true = np.maximum(np.array([r["true_class"] for r in t]) - 1, 0)
-    p = np.array([r["pcr"] for r in t])
-    merged = np.c_[p[:, 0] + p[:, 1], p[:, 2:]]
-    pred = merged.argmax(1)
-    out = {"n": len(t), "sensor": sensor, "fact": {"exact": float((pred == true).mean()),
-           "within_one": float((np.abs(pred - true) <= 1).mean()),
-           "confusion": class_figures(true, pred, N_CLASSES - 1)["confusion"]}}  # fmt: skip
+
+    def figures(pred: np.ndarray) -> dict:
+        return {"exact": float((pred == true).mean()), "within_one": float((np.abs(pred - true) <= 1).mean()),
+                "confusion": class_figures(true, pred, N_CLASSES - 1)["confusion"]}  # fmt: skip
+
+    def merged(name: str) -> np.ndarray:  # I0 + I1 summed, the most probable of the four
+        p = np.array([r[name] for r in t])
+        return np.c_[p[:, 0] + p[:, 1], p[:, 2:]].argmax(1)
+
+    out = {"n": len(t), "sensor": sensor, "fact": figures(merged("pcr"))}
     if all(r.get("regression") is not None for r in t):
-        reg = np.maximum(fact_class(t, "regression") - 1, 0)
-        out["fact_regression"] = {"exact": float((reg == true).mean()),
-                                  "within_one": float((np.abs(reg - true) <= 1).mean())}  # fmt: skip
+        out["fact_regression"] = figures(np.maximum(fact_class(t, "regression") - 1, 0))
+    if all(r.get("finetuned") for r in t):
+        out["fact_finetuned"] = figures(merged("finetuned"))
     return out
 
 
+# An order "reaches" an ATE when it is within this share of the improvement (before - best) of the order it is
+# measured against: millimetre drifts of a flat curve late in the budget do not count as reaching it later.
+SAVING_TOLERANCE = 0.05
+
+
 def budget_saving(curves: dict, fast: str = "queue", slow: str = "coral") -> dict | None:
-    """Edges ``slow``'s order needs to reach its best ATE, and ``fast``'s to reach that same ATE; the saving."""
+    """Edges ``slow``'s order needs to make 95 % of its improvement within the budget (its best ATE, less
+    SAVING_TOLERANCE of the gap it closes), and ``fast``'s to reach that same ATE; the saving (negative: more)."""
     if fast not in curves or slow not in curves:
         return None
     a, b = np.asarray(curves[fast]["ate_rmse"]), np.asarray(curves[slow]["ate_rmse"])
-    goal = float(b.min())
+    goal = float(b.min() + SAVING_TOLERANCE * (b[0] - b.min()))
     n_slow = int(np.argmax(b <= goal + 1e-9))
     reach = np.flatnonzero(a <= goal + 1e-9)
     n_fast = int(reach[0]) if len(reach) else None
     saving = None if n_fast is None or n_slow == 0 else 1.0 - n_fast / n_slow
-    return {"goal_ate_m": goal, "edges_" + slow: n_slow, "edges_" + fast: n_fast, "saving": saving}
+    return {"goal_ate_m": goal, "edges_" + slow: n_slow, "edges_" + fast: n_fast, "saving": saving,
+            f"{fast}_ate_at_budget_m": float(a[-1]), f"{slow}_ate_at_budget_m": float(b[-1])}  # fmt: skip

@@ -62,9 +62,16 @@ def distillation_loss(logits: torch.Tensor, teacher_probs: torch.Tensor) -> torc
     return weighted_mean(F.kl_div(logp, teacher_probs.to(logp), reduction="none").sum(dim=-1))
 
 
+# The regression head's target is epsilon capped here: every epsilon above I4's lower bound (0.5 m) is one class,
+# and uncapped targets of metres (perturbations reach 10 m) would swamp the squared error of the centimetre classes.
+REGRESSION_CAP_M = 1.0
+
+
 def regression_loss(pred_eps: torch.Tensor, eps: torch.Tensor, weights: torch.Tensor | None = None) -> torch.Tensor:
-    """Mean squared error between the regression head's epsilon (after softplus) and the true epsilon."""
-    return weighted_mean((pred_eps - eps.to(pred_eps)) ** 2, weights)
+    """Mean squared error between the regression head's epsilon (after softplus) and the true epsilon, capped at
+    REGRESSION_CAP_M (the paper's regression variant, its targets bounded)."""
+    target = eps.to(pred_eps).clamp(max=REGRESSION_CAP_M)
+    return weighted_mean((pred_eps - target) ** 2, weights)
 
 
 def get_loss(head: str, class_weights: torch.Tensor | None = None) -> Callable[[torch.Tensor, dict], torch.Tensor]:
