@@ -89,3 +89,5 @@ def test_budget_saving():
     s = tables.budget_saving(jitter)
     assert s["edges_coral"] == 1 and s["edges_queue"] == 2 and s["saving"] == pytest.approx(-1.0)
     assert s["goal_ate_m"] == pytest.approx(1.99 + 0.05 * 3.01)
+    clean = {"queue": {"ate_rmse": [0.107, 0.102, 0.094]}, "coral": {"ate_rmse": [0.107, 0.108, 0.102]}}
+    assert tables.budget_saving(clean)["saving"] is None  # millimetres on a map with nothing to repair

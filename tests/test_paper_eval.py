@@ -73,7 +73,9 @@ def test_the_report_and_its_pictures(report):
     for heading in ("Table 1", "Five classes", "Table 3", "Correlation", "Whole-cloud metrics", "Real pairs",
                     "Review-budget curve"):  # fmt: skip
         assert f"## {heading}" in text, heading
-    assert "CorAl's order makes 95 % of its improvement" in text and "## Targets" in text
+    # the curve's comparison with CorAl's order: the saving, or that CorAl's order changes the map too little
+    assert "CorAl's order makes 95 % of its improvement" in text or "nothing to compare on" in text
+    assert "## Targets" in text
     assert "fact eval --quick" in text
     assert len(doc_targets(report)) >= 7
     for png in ("cloud_metrics.png", "confusion_fact_registered.png", "confusion_fact_errors.png"):

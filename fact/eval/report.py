@@ -10,7 +10,7 @@ import numpy as np
 
 from fact.baselines.measures import SCORES
 from fact.eval.metrics import confusion_png
-from fact.eval.tables import PAPER, budget_saving
+from fact.eval.tables import PAPER, SAVING_MIN_GAIN_M, budget_saving
 from fact.geometry import N_CLASSES, SYNTHETIC_LEVELS, class_label
 
 METHODS = {"fact": "FACT (classifier, shipped `pcr`)", "fact_regression": "FACT regression variant",
@@ -128,7 +128,7 @@ def targets(doc: dict, repair: list[dict] = ()) -> list[dict]:
     add("Pearson correlation of FACT's class with the true class", c, ">= 0.87", None if c is None else c >= 0.87)
     for r in repair:
         sv = budget_saving(r["curve"]["orders"], "queue", "coral")
-        if sv:
+        if sv and sv["compared"]:
             add(f"fewer edges than CorAl's order to 95 % of its improvement ({r['scene']})", sv["saving"], ">= 30 %",
                 None if sv["saving"] is None else sv["saving"] >= 0.30)  # fmt: skip
     return rows
@@ -231,7 +231,10 @@ def write_report(doc: dict, out: str | Path, *, command: str = "", repair: list[
                      f"replaced {cv['gt']:.3f} m; " + ", ".join(
                          f"{o} best {min(c['ate_rmse']):.3f} m" for o, c in cv["orders"].items()))  # fmt: skip
             sv = budget_saving(cv["orders"], "queue", "coral")
-            if sv:
+            if sv and not sv["compared"]:
+                L.append("  - nothing to compare on: CorAl's order changes the ATE by less than "
+                         f"{100 * SAVING_MIN_GAIN_M:.0f} cm")  # fmt: skip
+            elif sv:
                 more = "" if sv["saving"] is None else (f" ({_pct(sv['saving'])} fewer)" if sv["saving"] >= 0
                                                          else f" ({_pct(-sv['saving'])} more)")  # fmt: skip
                 n_queue = "no" if sv["edges_queue"] is None else sv["edges_queue"]

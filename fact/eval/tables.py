@@ -194,11 +194,13 @@ def collapsed(rows: list[dict], sensor: str = "hdl64") -> dict:
 # An order "reaches" an ATE when it is within this share of the improvement (before - best) of the order it is
 # measured against: millimetre drifts of a flat curve late in the budget do not count as reaching it later.
 SAVING_TOLERANCE = 0.05
+SAVING_MIN_GAIN_M = 0.05  # an order that improves the ATE by less has nothing to be compared on (a clean map)
 
 
 def budget_saving(curves: dict, fast: str = "queue", slow: str = "coral") -> dict | None:
     """Edges ``slow``'s order needs to make 95 % of its improvement within the budget (its best ATE, less
-    SAVING_TOLERANCE of the gap it closes), and ``fast``'s to reach that same ATE; the saving (negative: more)."""
+    SAVING_TOLERANCE of the gap it closes), and ``fast``'s to reach that same ATE; the saving (negative: more; None
+    where ``slow``'s order improves the map by less than SAVING_MIN_GAIN_M, or ``fast``'s never reaches it)."""
     if fast not in curves or slow not in curves:
         return None
     a, b = np.asarray(curves[fast]["ate_rmse"]), np.asarray(curves[slow]["ate_rmse"])
@@ -206,6 +208,7 @@ def budget_saving(curves: dict, fast: str = "queue", slow: str = "coral") -> dic
     n_slow = int(np.argmax(b <= goal + 1e-9))
     reach = np.flatnonzero(a <= goal + 1e-9)
     n_fast = int(reach[0]) if len(reach) else None
-    saving = None if n_fast is None or n_slow == 0 else 1.0 - n_fast / n_slow
-    return {"goal_ate_m": goal, "edges_" + slow: n_slow, "edges_" + fast: n_fast, "saving": saving,
+    small = b[0] - b.min() < SAVING_MIN_GAIN_M
+    saving = None if small or n_fast is None or n_slow == 0 else 1.0 - n_fast / n_slow
+    return {"goal_ate_m": goal, "edges_" + slow: n_slow, "edges_" + fast: n_fast, "saving": saving, "compared": not small,
             f"{fast}_ate_at_budget_m": float(a[-1]), f"{slow}_ate_at_budget_m": float(b[-1])}  # fmt: skip
