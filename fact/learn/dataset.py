@@ -280,7 +280,7 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scen
                     writer.skip(it[0])
                 else:
                     writer.append(sample)
-                if n % FLUSH_EVERY == 0:  # a kill mid-scene loses at most the last few items
+                if n % FLUSH_EVERY == 0:  # a kill mid-scene loses at most the FLUSH_EVERY items since
                     writer.flush()
             writer.flush()
     return class_histogram(out)
