@@ -256,7 +256,7 @@ def _shard_meta(cfg: BuildConfig) -> ShardMeta:
                      extra={"build": dict(cfg.__dict__), "feature_settings": cfg.feature_settings()})  # fmt: skip
 
 
-FLUSH_EVERY = 64  # items of a scene between shard writes
+FLUSH_EVERY = 64  # samples a shard holds: a kill mid-scene loses at most those since the last one
 
 
 def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scenes=None) -> dict:
@@ -264,7 +264,7 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scen
     samples come from the local pool, or from ``scenes(cfg, todo, out)``, an iterator of each scene's in order
     (fact.cluster.ray_scenes: Ray tasks); the shards are the same."""
     check_resume(cfg, out)
-    with ShardWriter(out, _shard_meta(cfg)) as writer:
+    with ShardWriter(out, _shard_meta(cfg), shard_size=FLUSH_EVERY) as writer:
         todo = []
         for k in range(cfg.n_scenes):
             name = scene_recipe(cfg, k).name
@@ -275,13 +275,11 @@ def build_dataset(cfg: BuildConfig, out: str | Path, progress: bool = True, scen
         # results first: its generator runs to its end (a Ray run then removes the last scene's file)
         for samples, (_, _, items) in tqdm(zip(results, todo), total=len(todo), desc="scenes", unit="scene",
                                            disable=not progress):  # fmt: skip
-            for n, (it, sample) in enumerate(zip(items, samples), 1):
+            for it, sample in zip(items, samples):  # written as they come: a kill mid-scene keeps the shards
                 if sample is None:
                     writer.skip(it[0])
                 else:
                     writer.append(sample)
-                if n % FLUSH_EVERY == 0:  # a kill mid-scene loses at most the FLUSH_EVERY items since
-                    writer.flush()
             writer.flush()
     return class_histogram(out)
 
