@@ -110,11 +110,12 @@ class Predictor:
     @property
     def feature_options(self) -> dict:
         """extract_pair_features' options from the feature settings the weights store (samples, Sinkhorn cap,
-        cloud cap) and the insufficient-overlap rule."""
+        cloud cap, moving-object rule) and the insufficient-overlap rule."""
         settings = self.loaded.meta.get("feature_settings") or {}
         n = settings.get("n_samples", 1024)
-        return {"n_samples": n, "min_covisible": max(1, n // COVISIBLE_REPEATS),
-                "sinkhorn_max_points": settings.get("sinkhorn_max_points"), "max_points": settings.get("max_points")}  # fmt: skip
+        options = {"n_samples": n, "min_covisible": max(1, n // COVISIBLE_REPEATS),
+                   "sinkhorn_max_points": settings.get("sinkhorn_max_points"), "max_points": settings.get("max_points")}  # fmt: skip
+        return options if settings.get("moving") is None else {**options, "moving": settings["moving"]}
 
     def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
         """The pair's network input and diagnostics."""

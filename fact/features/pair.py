@@ -31,6 +31,7 @@ from fact.features.local import (
     neighbourhood_radius,
     segment_covariances,
 )
+from fact.features.moving import MovingRule, moving_points
 from fact.features.sampling import farthest_point_sampling
 from fact.features.sinkhorn import sinkhorn_divergences
 from fact.geometry import transform_points
@@ -166,6 +167,7 @@ def extract_pair_features(
     blur: float = 0.05,
     scaling: float = 0.5,
     hpr_exponent: float = HPR_EXPONENT,
+    moving: dict | None = None,
     workers: int = 2,
 ) -> PairFeatures:
     """Features of a registered pair: target P0 and source P1 in their own sensor frames, estimate T_0_1.
@@ -175,7 +177,9 @@ def extract_pair_features(
     ``min_covisible`` co-visible points in a cloud (check_overlap), or whose points lie on one plane or line with a viewpoint,
     raises InsufficientOverlap; points with non-finite coordinates are dropped like those within min range.
     ``sinkhorn_precision="float64"`` reproduces geomloss in double precision (float32
-    differs by ~1e-6 relative). ``workers`` threads share the work. Deterministic for a fixed seed.
+    differs by ~1e-6 relative). ``moving`` (MovingRule's fields; None: off) takes the
+    points of moving objects and their shadows out of the co-visible sets (fact.features.moving). ``workers``
+    threads share the work. Deterministic for a fixed seed.
     """
     if n_samples < 1:
         raise FactError(f"n_samples must be positive, got {n_samples}")
@@ -194,6 +198,11 @@ def extract_pair_features(
     p1_own = np.asarray(source_pts, np.float64)[pair.kept1, :3]
     vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, p1_own=p1_own, exponent=hpr_exponent, workers=workers)
     lap("covisibility")
+    if moving is not None:
+        gone0, gone1 = moving_points(pair.p0, pair.p1, pair.c0, pair.c1, sensor, MovingRule(**moving))
+        vis.mask0 &= ~gone0
+        vis.mask1 &= ~gone1
+        lap("moving")
     check_overlap(vis, pair, sensor.max_range_m, min_covisible)
     s0, s1 = sample_covisible(vis, pair, n_samples, rng, workers)
     lap("fps")

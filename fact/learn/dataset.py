@@ -25,7 +25,7 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +33,7 @@ from tqdm import tqdm
 
 from fact.children import die_with_parent
 from fact.errors import FactError
+from fact.features.moving import MovingRule
 from fact.geometry import (
     SYNTHETIC_LEVELS,
     epsilon,
@@ -78,11 +79,16 @@ class BuildConfig:
     max_points: int | None = None  # points kept per cloud (fact.features.pair.align_pair); None: all
     lidar_variation: bool = False  # per scene: range noise 1-3.5 cm, a per-beam range bias, more dropped returns
     sweep_realism: bool = False  # per scene: instantaneous, raw or deskewed sweeps (a third each) and actors
+    drop_moving: bool = False  # the features leave out moving objects (fact.features.moving, its default rule)
     workers: int = 2
 
     def feature_settings(self) -> dict:
         s = {"n_samples": self.n_samples, "sinkhorn_max_points": self.sinkhorn_max_points, "version": 1}
-        return s if self.max_points is None else {**s, "max_points": self.max_points}  # older builds' hash kept
+        if self.max_points is not None:  # only when set: older builds' hash kept
+            s["max_points"] = self.max_points
+        if self.drop_moving:
+            s["moving"] = asdict(MovingRule())
+        return s
 
 
 SWEEP_MODES = ("instant", "raw", "deskewed")  # sweep_realism: one revolution at once, raw as KITTI's, deskewed
@@ -165,7 +171,8 @@ def _item(args: tuple) -> Sample | None:
     label = level if source == "synthetic" else int(pcr_class(eps))
     try:
         f = extract_pair_features(tgt, src, T_est, sensor, n_samples=cfg.n_samples, seed=rng,
-                                  sinkhorn_max_points=cfg.sinkhorn_max_points, max_points=cfg.max_points, workers=1)  # fmt: skip
+                                  sinkhorn_max_points=cfg.sinkhorn_max_points, max_points=cfg.max_points,
+                                  moving=cfg.feature_settings().get("moving"), workers=1)  # fmt: skip
     except FactError:  # a pair without co-visible points yields no sample
         return None
     return Sample(key, f.coords, f.features, eps, label, _SCENE["scene_id"], sensor.name, (i, j), source)
