@@ -4,10 +4,10 @@ A car that drove on between the scans is in one cloud where the other sensor's r
 ground or a wall behind it. A point p of cloud A conflicts with cloud B when every ray of B near p's direction
 from B's sensor (its range-image pixel and the eight around it) measured a return more than ``margin_m`` beyond
 p. A misaligned pair makes conflicts too (a wall shifted toward the other sensor, the ground at grazing rays),
-but they spread over whole surfaces and lie beside the other cloud's copy of that surface; a moving object's
-form one compact, upright cluster clear of the other cloud. So only clusters of conflicting points (linked
-within ``link_m``) at most ``max_extent_m`` across, at least ``min_height_m`` tall and a median ``clear_m`` or
-more from the other cloud count as moving. An object's lower body is often missed (the other sensor's rays
+but they spread over whole surfaces and lie beside the other cloud's copy of that surface; a moving
+object's conflicts form one compact, upright cluster clear of the other cloud. So only clusters of
+conflicting points (linked within ``link_m``) at most ``max_extent_m`` across, at least ``min_height_m`` tall
+and a median ``clear_m`` or more from the other cloud count as moving. An object's lower body is often missed (the other sensor's rays
 through it meet the ground just behind, too near to count); growing the clusters into it was measured and
 lost accuracy. The other cloud's points in their shadow (behind them seen from A's sensor) go too: A could
 not see there. Pixels with no return are no evidence either way.
