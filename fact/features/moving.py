@@ -78,8 +78,7 @@ def compact_clusters(points: np.ndarray, rule: MovingRule, clearance: np.ndarray
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(points),) * 2)
     label = connected_components(graph, directed=False)[1]
     order = np.argsort(label, kind="stable")
-    starts = np.r_[0, np.flatnonzero(np.diff(label[order])) + 1]
-    for members in np.split(order, starts[1:]):
+    for members in np.split(order, np.flatnonzero(np.diff(label[order])) + 1):
         if len(members) < rule.min_points:
             continue
         p = points[members]
@@ -104,8 +103,9 @@ def moving_points(
         beyond = other.nearest_around()[pix]
         conflict = np.flatnonzero(np.isfinite(beyond) & (r < beyond - rule.margin_m))
         m = np.zeros(len(clouds[a]), bool)
-        gap = cKDTree(clouds[1 - a]).query(clouds[a][conflict], distance_upper_bound=2 * rule.clear_m)[0]  # inf beyond
-        m[conflict[compact_clusters(clouds[a][conflict], rule, gap)]] = True
+        if len(conflict) >= rule.min_points:  # fewer conflicts than a cluster needs: no tree to build
+            gap = cKDTree(clouds[1 - a]).query(clouds[a][conflict], distance_upper_bound=2 * rule.clear_m)[0]
+            m[conflict[compact_clusters(clouds[a][conflict], rule, gap)]] = True  # gap: inf beyond 2 clear_m
         moving.append(m)
     out = []
     for a in (0, 1):
