@@ -25,6 +25,7 @@ INSUFFICIENT_COLOR = np.array((90, 160, 200), np.uint8)  # a pair too thin for F
 REJECTED_COLOR = np.array((70, 50, 90), np.uint8)
 SUSPECT_COLOR = np.array((200, 60, 210), np.uint8)  # an edge only the graph's evidence flags (FACT sees no error)
 FILTERED_COLOR = np.array((175, 175, 175), np.uint8)  # points the co-visibility filter removed
+MOVING_COLOR = np.array((0, 205, 190), np.uint8)  # co-visible points left out as moving objects (or their shadows)
 TARGET_COLOR = np.array((40, 110, 230), np.uint8)  # the pair inspector's target scan (P0)
 SOURCE_COLOR = np.array((245, 140, 20), np.uint8)  # ... and its source scan (P1)
 SELECTED_COLOR = np.array((30, 200, 255), np.uint8)
@@ -205,11 +206,16 @@ def near_pair(ends: np.ndarray, poses: np.ndarray, pair: tuple[int, int], radius
     return np.sort(near[np.argsort(d[near], kind="stable")[:most]])
 
 
-def covisibility_colours(n_points: int, kept: np.ndarray, covisible: np.ndarray, score: np.ndarray) -> np.ndarray:
-    """(n_points,3) colours of a scan by co-visibility score; points dropped or filtered out are grey."""
+def covisibility_colours(
+    n_points: int, kept: np.ndarray, covisible: np.ndarray, score: np.ndarray, moving: np.ndarray | None = None
+) -> np.ndarray:
+    """(n_points,3) colours of a scan by co-visibility score; points dropped or filtered out are grey, those
+    the moving-object rule left out (``moving``, over the kept points) teal."""
     out = np.tile(FILTERED_COLOR, (n_points, 1))
     idx = np.asarray(kept)[np.asarray(covisible, bool)]
     out[idx] = colormap(np.asarray(score, np.float64)[np.asarray(covisible, bool)], 0.0, 1.0, "heat")
+    if moving is not None:
+        out[np.asarray(kept)[np.asarray(moving, bool)]] = MOVING_COLOR
     return out
 
 

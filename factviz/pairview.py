@@ -137,7 +137,9 @@ class PairPanel:
             self.header_md = gui.add_markdown("")
             self.probs_html = gui.add_html("")
             self.stats_md = gui.add_markdown("")
-            self.covis_cb = gui.add_checkbox("Colour by co-visibility", False, hint="grey: removed by the filter")
+            self.covis_cb = gui.add_checkbox(
+                "Colour by co-visibility", False, hint="grey: removed by the filter; teal: left out as moving"
+            )
             self.evidence_cb = gui.add_checkbox("Misalignment evidence", False, hint="sampled points")
             self.evidence_dd = gui.add_dropdown(
                 "Evidence", tuple(EVIDENCE.values()), initial_value=EVIDENCE["sinkhorn"]
@@ -289,8 +291,8 @@ class PairPanel:
         f = self._shown_features()
         bar = self.view.colorbar
         if self.covis_cb.value and f is not None:
-            self.tgt_node.colors = covisibility_colours(len(self.tgt), f.kept0, f.covisible0, f.score0)
-            self.src_node.colors = covisibility_colours(len(self.src), f.kept1, f.covisible1, f.score1)
+            self.tgt_node.colors = covisibility_colours(len(self.tgt), f.kept0, f.covisible0, f.score0, f.moving0)
+            self.src_node.colors = covisibility_colours(len(self.src), f.kept1, f.covisible1, f.score1, f.moving1)
             bar.content, bar.visible = colorbar_html(0.0, 1.0, "Co-visibility score (seen from the other sensor)"), True
         else:
             dim = self.evidence_cb.value and f is not None  # pale pair colours under the evidence
@@ -331,8 +333,9 @@ class PairPanel:
             if token == self._token and k == self.k:
                 self.features = f
                 n0, n1 = int(f.covisible0.sum()), int(f.covisible1.sum())
+                moved = "" if f.moving0 is None else f"; {int(f.moving0.sum())} and {int(f.moving1.sum())} moving"
                 self.diag_md.content = (f"Co-visible: target {n0} of {len(f.kept0)}, source {n1} of {len(f.kept1)} "
-                                        f"points ({time.perf_counter() - t:.1f} s)")  # fmt: skip
+                                        f"points{moved} ({time.perf_counter() - t:.1f} s)")  # fmt: skip
                 with self.view.lock, self.client.atomic():
                     self._recolour()
 

@@ -9,6 +9,7 @@ from fact.geometry import CLASS_BOUNDS_M, N_CLASSES, from_xyz_rpy
 from factviz.draw import (
     CLASS_COLORS,
     FILTERED_COLOR,
+    MOVING_COLOR,
     UNSCORED_COLOR,
     batched_wxyz_position,
     class_color,
@@ -82,6 +83,8 @@ def test_covisibility_colours_grey_out_dropped_and_filtered_points():
     for i in (0, 2, 3):  # dropped by range (0, 3) or by the co-visibility filter (2)
         assert np.array_equal(c[i], FILTERED_COLOR)
     assert not np.array_equal(c[1], c[4])
+    moved = covisibility_colours(5, kept, covisible, score, moving=np.array([False, False, True]))
+    assert np.array_equal(moved[4], MOVING_COLOR) and np.array_equal(moved[:4], c[:4])
 
 
 def test_evidence_values_from_feature_columns():

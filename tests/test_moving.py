@@ -127,6 +127,8 @@ def test_the_features_leave_out_a_moving_car(street):
     assert plain.covisible0[car0].mean() > 0.5 and kept.covisible0[car0].mean() < 0.3 * plain.covisible0[car0].mean()
     assert kept.covisible0.sum() < plain.covisible0.sum()
     assert not (kept.covisible0 & ~plain.covisible0).any()
+    assert plain.moving0 is None  # the viewer shows the points the rule took out:
+    assert np.array_equal(kept.covisible0, plain.covisible0 & ~kept.moving0)
 
 
 def test_the_rule_travels_from_the_dataset_build_to_the_weights_and_the_predictor(tmp_path):

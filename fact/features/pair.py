@@ -59,6 +59,9 @@ class PairFeatures:
     samples0: np.ndarray  # (n,) indices into the kept points of P0
     samples1: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage, and "total"
+    # (len(kept0),) bool: moving objects the rule took out of the co-visible set; None: the rule off
+    moving0: np.ndarray | None = None
+    moving1: np.ndarray | None = None
 
     @property
     def scan_samples(self) -> tuple[np.ndarray, np.ndarray]:
@@ -198,6 +201,7 @@ def extract_pair_features(
     p1_own = np.asarray(source_pts, np.float64)[pair.kept1, :3]
     vis = pair_covisibility(pair.p0, pair.p1, pair.c0, pair.c1, p1_own=p1_own, exponent=hpr_exponent, workers=workers)
     lap("covisibility")
+    gone0 = gone1 = None
     if moving is not None:
         gone0, gone1 = moving_points(pair.p0, pair.p1, pair.c0, pair.c1, sensor, MovingRule(**moving))
         vis.mask0 &= ~gone0
@@ -256,6 +260,8 @@ def extract_pair_features(
         samples0=s0,
         samples1=s1,
         timings=timings,
+        moving0=gone0,
+        moving1=gone1,
     )
 
 
