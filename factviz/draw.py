@@ -87,16 +87,22 @@ def colormap(values: np.ndarray, lo: float, hi: float, name: str = "height") -> 
     return out
 
 
-def colorbar_html(lo: float, hi: float, label: str, name: str = "heat", unit: str = "") -> str:
-    """A horizontal colour bar with its end values, for a colormap."""
+def _swatch(rgb: np.ndarray, label: str) -> str:
+    return (f'<div><span style="display:inline-block;width:10px;height:10px;background:{_hex(rgb)}"></span>'
+            f" {html.escape(label)}</div>")  # fmt: skip
+
+
+def colorbar_html(lo: float, hi: float, label: str, name: str = "heat", unit: str = "", moving: bool = False) -> str:
+    """A horizontal colour bar with its end values, for a colormap; ``moving`` adds the moving objects' swatch."""
     stops = ", ".join(_hex(c) for c in np.rint(_MAPS[name]).astype(int))
     return (
         f'<div style="padding:2px 4px;font-size:12px"><div>{html.escape(label)}</div>'
         f'<div style="height:10px;border-radius:2px;background:linear-gradient(to right, {stops})"></div>'
         f'<div style="display:flex;justify-content:space-between"><span>{lo:.3g}{unit}</span>'
         f"<span>{hi:.3g}{unit}</span></div>"
-        f'<div><span style="display:inline-block;width:10px;height:10px;background:{_hex(FILTERED_COLOR)}"></span>'
-        f" removed by the co-visibility filter / no value</div></div>"
+        + _swatch(FILTERED_COLOR, "removed by the co-visibility filter / no value")
+        + (_swatch(MOVING_COLOR, "left out as moving (an object, or its shadow)") if moving else "")
+        + "</div>"
     )
 
 

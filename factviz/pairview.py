@@ -293,7 +293,8 @@ class PairPanel:
         if self.covis_cb.value and f is not None:
             self.tgt_node.colors = covisibility_colours(len(self.tgt), f.kept0, f.covisible0, f.score0, f.moving0)
             self.src_node.colors = covisibility_colours(len(self.src), f.kept1, f.covisible1, f.score1, f.moving1)
-            bar.content, bar.visible = colorbar_html(0.0, 1.0, "Co-visibility score (seen from the other sensor)"), True
+            title = "Co-visibility score (seen from the other sensor)"
+            bar.content, bar.visible = colorbar_html(0.0, 1.0, title, moving=f.moving0 is not None), True
         else:
             dim = self.evidence_cb.value and f is not None  # pale pair colours under the evidence
             self.tgt_node.colors = np.tile(_pale(TARGET_COLOR) if dim else TARGET_COLOR, (len(self.tgt), 1))

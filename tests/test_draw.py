@@ -13,6 +13,7 @@ from factviz.draw import (
     UNSCORED_COLOR,
     batched_wxyz_position,
     class_color,
+    colorbar_html,
     colormap,
     covisibility_colours,
     cylinder_mesh,
@@ -85,6 +86,12 @@ def test_covisibility_colours_grey_out_dropped_and_filtered_points():
     assert not np.array_equal(c[1], c[4])
     moved = covisibility_colours(5, kept, covisible, score, moving=np.array([False, False, True]))
     assert np.array_equal(moved[4], MOVING_COLOR) and np.array_equal(moved[:4], c[:4])
+
+
+def test_the_colour_bar_names_the_moving_swatch_only_when_asked():
+    plain, moving = colorbar_html(0.0, 1.0, "score"), colorbar_html(0.0, 1.0, "score", moving=True)
+    assert "removed by the co-visibility filter" in plain and "moving" not in plain
+    assert "left out as moving" in moving and "#{:02x}{:02x}{:02x}".format(*MOVING_COLOR) in moving
 
 
 def test_evidence_values_from_feature_columns():
