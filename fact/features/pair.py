@@ -59,7 +59,7 @@ class PairFeatures:
     samples0: np.ndarray  # (n,) indices into the kept points of P0
     samples1: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)  # seconds per stage, and "total"
-    # (len(kept0),) bool: moving objects the rule took out of the co-visible set; None: the rule off
+    # (len(kept0),) bool: points the moving-object rule flags (they leave the co-visible set); None: the rule off
     moving0: np.ndarray | None = None
     moving1: np.ndarray | None = None
 
