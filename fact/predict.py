@@ -115,7 +115,9 @@ class Predictor:
         n = settings.get("n_samples", 1024)
         options = {"n_samples": n, "min_covisible": max(1, n // COVISIBLE_REPEATS),
                    "sinkhorn_max_points": settings.get("sinkhorn_max_points"), "max_points": settings.get("max_points")}  # fmt: skip
-        return options if settings.get("moving") is None else {**options, "moving": settings["moving"]}
+        if settings.get("moving") is not None:  # only when set: feature-cache keys of models without it kept
+            options["moving"] = settings["moving"]
+        return options
 
     def features(self, target_pts, source_pts, T: np.ndarray, sensor: SensorModel, workers: int = 2) -> PairFeatures:
         """The pair's network input and diagnostics."""
